@@ -1,0 +1,374 @@
+"""The two-stage scheme: certify a prediction, or abstain with a calibrated set.
+
+One calibration set calibrates both stages (paper §UQ): stage 1 (:mod:`uq.risk`)
+chooses ``λ̂`` on all samples; stage 2 (:mod:`uq.conformal`) is calibrated on the
+samples with ``P̂ < λ̂``. At run time a softmax vector with ``max ≥ λ̂`` becomes a
+:class:`Certified` singleton (wrong with probability ≤ α, with probability ≥ 1 - δ over
+calibration); anything else becomes an :class:`Abstained` with its conformal set
+(containing the truth with probability ≥ 1 - ε).
+
+Caveat, as in the paper: stage 2's coverage holds for a fixed ``λ``; here ``λ̂`` is
+chosen on the same samples, so its guarantee is approximate (tested empirically in
+``tests/uq/test_validity.py``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+
+import numpy as np
+import numpy.typing as npt
+
+from coglance.errors import CalibrationError
+from uq.conformal import ConformalCalibration, calibrate_conformal
+from uq.inputs import check_class_names, check_correct, check_labels, check_level, check_probs
+from uq.risk import DEFAULT_MIN_SUPPORT, GridSpec, RiskCalibration, calibrate_risk
+
+__all__ = [
+    "HASH_SCHEME",
+    "Abstained",
+    "Certification",
+    "CertificationBatch",
+    "Certified",
+    "TwoStage",
+    "calibrate",
+    "data_sha256",
+    "library_versions",
+]
+
+#: How :func:`data_sha256` serialises the calibration data (recorded in artifacts).
+HASH_SCHEME = "sha256(probs float64-le C-order | labels int64-le | correct uint8)"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Certified:
+    """A certified singleton prediction.
+
+    Attributes
+    ----------
+    index, label
+        The predicted class (``argmax``) as index and name.
+    confidence
+        ``P̂ = max softmax``, ≥ ``lambda_hat``.
+    alpha, delta, lambda_hat
+        The guarantee it carries: with probability ≥ ``1 - delta`` over calibration,
+        predictions with ``P̂ ≥ lambda_hat`` are wrong with probability ≤ ``alpha``.
+    """
+
+    index: int
+    label: str
+    confidence: float
+    alpha: float
+    delta: float
+    lambda_hat: float
+
+    @property
+    def is_certified(self) -> bool:
+        return True
+
+
+@dataclass(frozen=True, kw_only=True)
+class Abstained:
+    """An abstention: stage 1 could not certify; stage 2's prediction set instead.
+
+    Attributes
+    ----------
+    set_indices, set_labels
+        The conformal set ``{y : 1 - f̂_y ≤ q̂_y}`` in class order (may be empty with the
+        LAC score when every class is unlikely).
+    epsilon
+        Target miscoverage: the set contains the true label with probability ≥ 1 - ε.
+    q_hat
+        The marginal quantile (``math.inf``: the set is every class).
+    class_q_hat
+        Per-class quantiles when calibrated class-conditionally (the set used these),
+        else ``None``.
+    top_index, top_label, confidence
+        The model's own best guess and its ``P̂``.
+    lambda_hat
+        The stage-1 threshold it fell below, or ``None`` when nothing certifies.
+    """
+
+    set_indices: tuple[int, ...]
+    set_labels: tuple[str, ...]
+    epsilon: float
+    q_hat: float
+    class_q_hat: tuple[float, ...] | None
+    top_index: int
+    top_label: str
+    confidence: float
+    lambda_hat: float | None
+
+    @property
+    def is_certified(self) -> bool:
+        return False
+
+
+Certification = Certified | Abstained
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class CertificationBatch:
+    """Vectorised outcome for ``m`` samples.
+
+    Attributes
+    ----------
+    certified
+        Stage 1 certified the sample, shape ``(m,)``.
+    top
+        ``argmax`` class index, shape ``(m,)``.
+    confidence
+        ``P̂``, shape ``(m,)``.
+    sets
+        Membership mask, shape ``(m, K)``: the conformal set for abstained rows, the
+        singleton ``{top}`` for certified rows.
+    """
+
+    certified: npt.NDArray[np.bool_]
+    top: npt.NDArray[np.int64]
+    confidence: npt.NDArray[np.float64]
+    sets: npt.NDArray[np.bool_]
+
+    def __len__(self) -> int:
+        return int(self.certified.size)
+
+
+def data_sha256(
+    probs: npt.NDArray[np.float64], labels: npt.NDArray[np.int64], correct: npt.NDArray[np.bool_]
+) -> str:
+    """Hex digest identifying a calibration set (see :data:`HASH_SCHEME`)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(probs, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(labels, dtype="<i8").tobytes())
+    h.update(np.ascontiguousarray(correct, dtype=np.uint8).tobytes())
+    return h.hexdigest()
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of the code that produced a calibration (for the artifact)."""
+    import scipy
+
+    try:
+        ours = importlib.metadata.version("co-glance")
+    except importlib.metadata.PackageNotFoundError:  # running from a bare checkout
+        ours = "unknown"
+    return {"co-glance": ours, "numpy": np.__version__, "scipy": scipy.__version__}
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class TwoStage:
+    """Both stages, calibrated, with the provenance an artifact records.
+
+    Build one with :func:`calibrate` or :func:`uq.artifact.load`.
+
+    Attributes
+    ----------
+    class_names
+        Class names in index order (``K`` of them).
+    risk
+        Stage 1.
+    conformal
+        Stage 2, calibrated on the ``risk.n_abstained`` samples below ``λ̂``.
+    data_sha256
+        Digest of the calibration data (:func:`data_sha256`).
+    correct_source
+        ``"argmax"`` (correct = argmax equals label) or ``"given"`` (flags passed in).
+    created_utc
+        When it was calibrated (timezone-aware, UTC).
+    versions
+        Library versions that produced it.
+    """
+
+    class_names: tuple[str, ...]
+    risk: RiskCalibration
+    conformal: ConformalCalibration
+    data_sha256: str
+    correct_source: str
+    created_utc: datetime
+    versions: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        names = check_class_names(self.class_names, len(self.class_names))
+        object.__setattr__(self, "class_names", names)
+        if self.conformal.n_classes != len(names):
+            raise CalibrationError(
+                f"stage 2 has {self.conformal.n_classes} classes but class_names has {len(names)}"
+            )
+        if self.conformal.n != self.risk.n_abstained:
+            raise CalibrationError(
+                f"stage 2 was calibrated on {self.conformal.n} samples but stage 1 abstains on "
+                f"{self.risk.n_abstained}; both must come from the same calibration set"
+            )
+        if self.correct_source not in ("argmax", "given"):
+            raise CalibrationError(
+                f"correct_source must be 'argmax' or 'given', got {self.correct_source!r}"
+            )
+
+    @property
+    def n_classes(self) -> int:
+        return len(self.class_names)
+
+    @property
+    def alpha(self) -> float:
+        return self.risk.alpha
+
+    @property
+    def delta(self) -> float:
+        return self.risk.delta
+
+    @property
+    def epsilon(self) -> float:
+        return self.conformal.epsilon
+
+    @property
+    def lambda_hat(self) -> float | None:
+        return self.risk.lambda_hat
+
+    def certify_batch(self, probs: npt.ArrayLike) -> CertificationBatch:
+        """Certify ``m`` softmax vectors at once.
+
+        Parameters
+        ----------
+        probs
+            Shape ``(m, K)`` (or ``(K,)`` for one sample), rows summing to 1.
+        """
+        p = check_probs(
+            np.atleast_2d(np.asarray(probs, dtype=np.float64)), n_classes=self.n_classes
+        )
+        top = np.argmax(p, axis=1).astype(np.int64)
+        conf = p[np.arange(p.shape[0]), top]
+        certified = self.risk.retains(conf)
+        sets = (1.0 - p) <= self.conformal.thresholds[None, :]
+        sets[certified] = False
+        sets[np.flatnonzero(certified), top[certified]] = True
+        return CertificationBatch(certified=certified, top=top, confidence=conf, sets=sets)
+
+    def certify_one(self, probs: npt.ArrayLike) -> Certification:
+        """Certify one softmax vector, shape ``(K,)``."""
+        p = np.asarray(probs, dtype=np.float64)
+        if p.ndim != 1:
+            raise CalibrationError(f"certify_one takes one (K,) vector, got shape {p.shape}")
+        return self._outcomes(self.certify_batch(p[None, :]))[0]
+
+    def certify_many(self, probs: npt.ArrayLike) -> list[Certification]:
+        """Certify a batch, shape ``(m, K)``; one outcome per row."""
+        p = np.asarray(probs, dtype=np.float64)
+        if p.ndim != 2:
+            raise CalibrationError(f"certify_many takes an (m, K) array, got shape {p.shape}")
+        return self._outcomes(self.certify_batch(p))
+
+    def certify(self, probs: npt.ArrayLike) -> Certification | list[Certification]:
+        """One outcome for a ``(K,)`` vector, a list of them for an ``(m, K)`` batch."""
+        p = np.asarray(probs, dtype=np.float64)
+        return self.certify_one(p) if p.ndim == 1 else self.certify_many(p)
+
+    def _outcomes(self, batch: CertificationBatch) -> list[Certification]:
+        names = self.class_names
+        lam = self.risk.lambda_hat
+        conf = self.conformal
+        out: list[Certification] = []
+        for i in range(len(batch)):
+            top = int(batch.top[i])
+            c = float(batch.confidence[i])
+            if batch.certified[i]:
+                assert lam is not None
+                out.append(
+                    Certified(
+                        index=top,
+                        label=names[top],
+                        confidence=c,
+                        alpha=self.alpha,
+                        delta=self.delta,
+                        lambda_hat=lam,
+                    )
+                )
+            else:
+                idx = tuple(int(j) for j in np.flatnonzero(batch.sets[i]))
+                out.append(
+                    Abstained(
+                        set_indices=idx,
+                        set_labels=tuple(names[j] for j in idx),
+                        epsilon=conf.epsilon,
+                        q_hat=conf.q_hat,
+                        class_q_hat=conf.class_q_hat,
+                        top_index=top,
+                        top_label=names[top],
+                        confidence=c,
+                        lambda_hat=lam,
+                    )
+                )
+        return out
+
+
+def calibrate(
+    probs: npt.ArrayLike,
+    labels: npt.ArrayLike,
+    correct: npt.ArrayLike | None = None,
+    *,
+    alpha: float,
+    delta: float,
+    epsilon: float | None = None,
+    class_names: Sequence[str] | None = None,
+    grid: GridSpec = None,
+    min_support: int = DEFAULT_MIN_SUPPORT,
+    class_conditional: bool = False,
+    now: datetime | None = None,
+) -> TwoStage:
+    """Calibrate both stages on one calibration set.
+
+    Parameters
+    ----------
+    probs
+        Softmax outputs, shape ``(n, K)``, rows summing to 1.
+    labels
+        True class indices, shape ``(n,)``, in ``0 .. K-1``.
+    correct
+        Stage-1 correctness flags, shape ``(n,)``; default ``argmax(probs) == labels``.
+        For occlusions pass ``(mask IoU ≥ 0.5) & (label correct)``.
+    alpha, delta
+        Stage-1 risk tolerance and failure probability, in (0, 1).
+    epsilon
+        Stage-2 miscoverage, in (0, 1); default ``alpha`` (the paper's choice).
+    class_names
+        ``K`` distinct names (default ``"0" … "K-1"``).
+    grid, min_support
+        Stage-1 threshold grid and minimum support (:func:`uq.risk.calibrate_risk`).
+    class_conditional
+        Calibrate stage 2 per class (Mondrian).
+    now
+        Creation time to record (default: the current UTC time).
+
+    Returns
+    -------
+    TwoStage
+    """
+    p = check_probs(probs)
+    n, k = p.shape
+    names = check_class_names(class_names, k)
+    y = check_labels(labels, n, k)
+    check_level(alpha, "alpha")
+    eps = check_level(alpha if epsilon is None else epsilon, "epsilon")
+    top = np.argmax(p, axis=1)
+    ok = (top == y) if correct is None else check_correct(correct, n)
+    conf = p[np.arange(n), top]
+    risk = calibrate_risk(conf, ok, alpha=alpha, delta=delta, grid=grid, min_support=min_support)
+    below = ~risk.retains(conf)
+    conformal = calibrate_conformal(
+        p[below], y[below], epsilon=eps, class_conditional=class_conditional, n_classes=k
+    )
+    stamp = datetime.now(UTC) if now is None else now
+    if stamp.tzinfo is None:
+        raise CalibrationError("now must be timezone-aware (e.g. datetime.now(UTC))")
+    return TwoStage(
+        class_names=names,
+        risk=risk,
+        conformal=conformal,
+        data_sha256=data_sha256(p, y, ok),
+        correct_source="argmax" if correct is None else "given",
+        created_utc=stamp.astimezone(UTC),
+        versions=library_versions(),
+    )
