@@ -33,6 +33,13 @@ def _row(r: int) -> str:
     return f"row {r}"
 
 
+def _float_array(values: npt.ArrayLike, name: str, shape: str) -> npt.NDArray[np.float64]:
+    try:
+        return np.array(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"{name} must be a numeric {shape} array: {exc}") from exc
+
+
 #: How far a softmax row may sum from 1 (float32 softmax and rounding in CSV files).
 ROW_SUM_TOL = 1e-3
 
@@ -58,10 +65,7 @@ def check_probs(
 
     Returns a ``float64`` array of shape ``(n, K)``.
     """
-    try:
-        p = np.array(probs, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise CalibrationError(f"{name} must be a numeric (n, K) array: {exc}") from exc
+    p = _float_array(probs, name, "(n, K)")
     if p.ndim != 2:
         raise CalibrationError(f"{name} must have shape (n, K), got shape {p.shape}")
     if p.shape[1] < 2:
@@ -145,10 +149,7 @@ def check_confidences(
     confidences: npt.ArrayLike, *, name: str = "confidences"
 ) -> npt.NDArray[np.float64]:
     """Confidences (max softmax), shape ``(n,)``, finite, in [0, 1]; returns ``float64``."""
-    try:
-        c = np.array(confidences, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise CalibrationError(f"{name} must be a numeric (n,) array: {exc}") from exc
+    c = _float_array(confidences, name, "(n,)")
     if c.ndim != 1:
         raise CalibrationError(f"{name} must have shape (n,), got {c.shape}")
     bad = ~(np.isfinite(c) & (c >= 0.0) & (c <= 1.0))

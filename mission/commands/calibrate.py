@@ -11,24 +11,24 @@ from mission.commands._output import add_json_flag, emit
 __all__ = ["register", "run"]
 
 
-def _fraction(text: str) -> float:
+def _number(text: str, *, closed_low: bool) -> float:
+    """A number in [0, 1) (``closed_low``) or (0, 1), for argparse."""
     try:
         v = float(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from exc
-    if not 0.0 <= v < 1.0:
-        raise argparse.ArgumentTypeError(f"{v} is not in [0, 1)")
+    low_ok = v >= 0.0 if closed_low else v > 0.0
+    if not (low_ok and v < 1.0):
+        raise argparse.ArgumentTypeError(f"{v} is not in {'[0' if closed_low else '(0'}, 1)")
     return v
+
+
+def _fraction(text: str) -> float:
+    return _number(text, closed_low=True)
 
 
 def _level(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from exc
-    if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(f"{v} is not strictly between 0 and 1")
-    return v
+    return _number(text, closed_low=False)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

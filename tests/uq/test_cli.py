@@ -120,3 +120,37 @@ def test_test_split_too_large_for_min_support(scores_npz: Path, tmp_path: Path, 
         ]
     )
     assert rc == 2 and "after holding out" in capsys.readouterr().err
+
+
+def test_readme_worked_example_figures(tmp_path: Path, capsys) -> None:
+    """The README's CIFAR-like table comes from exactly this run (numpy's seeded streams)."""
+    p, y = cifar_like(10_000, seed=0)
+    path = save_scores(tmp_path / "cifar-like.npz", p, y, class_names=CIFAR10_CLASSES)
+    rc = main(
+        [
+            "calibrate",
+            str(path),
+            "--alpha",
+            "0.2",
+            "--delta",
+            "0.1",
+            "--epsilon",
+            "0.2",
+            "--test-fraction",
+            "0.6",
+            "--seed",
+            "0",
+            "--out",
+            str(tmp_path / "c.json"),
+            "--json",
+        ]
+    )
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    s1, s2, t = s["stage1"], s["stage2"], s["test"]
+    assert (s1["lambda_hat"], s1["n_retained"], s1["n_abstained"]) == (0.804, 1366, 2634)
+    assert (round(s1["empirical_risk"], 4), round(s1["risk_upper_bound"], 4)) == (0.1845, 0.1986)
+    assert round(s2["q_hat"], 4) == 0.9642
+    assert (t["n_certified"], t["n_abstained"]) == (2054, 3946)
+    assert (round(t["certified_error"], 4), round(t["coverage"], 4)) == (0.1884, 0.8183)
+    assert round(t["mean_set_size"], 2) == 4.15

@@ -1,0 +1,34 @@
+"""The names ``uq`` exports exist, and the package exports what the controller uses."""
+
+from __future__ import annotations
+
+import importlib
+
+import pytest
+
+MODULES = [
+    "uq",
+    "uq.artifact",
+    "uq.conformal",
+    "uq.evaluation",
+    "uq.inputs",
+    "uq.report",
+    "uq.risk",
+    "uq.scores",
+    "uq.synthetic",
+    "uq.two_stage",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_every_exported_name_exists(name: str) -> None:
+    module = importlib.import_module(name)
+    missing = [n for n in module.__all__ if not hasattr(module, n)]
+    assert not missing and len(set(module.__all__)) == len(module.__all__)
+
+
+def test_controller_entry_points_are_exported() -> None:
+    import uq
+
+    for n in ("load", "save", "calibrate", "Certified", "Abstained", "TwoStage", "evaluate"):
+        assert n in uq.__all__
