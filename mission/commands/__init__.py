@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from mission.commands import sim, validate
+from mission.commands import ground_agent, sim, validate
 
 __all__ = ["COMMANDS"]
 
 #: Registered in this order in ``coglance --help``.
-COMMANDS = (validate, sim)
+COMMANDS = (validate, ground_agent, sim)
