@@ -69,6 +69,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import dataclasses
 import hashlib
 import hmac
 import logging
@@ -389,24 +390,18 @@ def create_app(
     router = APIRouter(prefix=API_PREFIX, dependencies=[Depends(bearer)], responses=errors)
 
     def status_body() -> StatusBody:
-        s = backend.status()
+        robot = dataclasses.asdict(backend.status())
         r = book.route
+        if r is None:
+            robot["waypoint_index"] = None
         return StatusBody(
             backend=backend.name,
             boot_id=boot,
             robot_id=robot_id,
-            state=s.state,
-            lat_deg=s.lat_deg,
-            lon_deg=s.lon_deg,
-            heading_deg=s.heading_deg,
-            speed_m_s=s.speed_m_s,
             route_id=None if r is None else r.route_id,
             revision=None if r is None else r.revision,
-            waypoint_index=None if r is None else s.waypoint_index,
             waypoint_count=None if r is None else len(r),
-            battery_pct=s.battery_pct,
-            last_error=s.last_error,
-            time_s=s.time_s,
+            **robot,
         )
 
     @router.put(

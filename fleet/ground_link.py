@@ -60,6 +60,16 @@ __all__ = [
 log = logging.getLogger("coglance.ground_link")
 
 _WAYPOINT_FIELD = re.compile(r"^waypoints\[(\d+)\]")
+#: The FrameBody fields a GroundFrame takes over as they are.
+_FRAME_POSE = (
+    "lat_deg",
+    "lon_deg",
+    "heading_deg",
+    "camera_height_m",
+    "camera_pitch_deg",
+    "time_s",
+    "intrinsics",
+)
 
 
 class CameraUnavailable(LinkError):
@@ -355,18 +365,8 @@ class GroundLink:
         if bgr is None or bgr.shape[:2] != (body.height, body.width):
             raise LinkError(f"{what} from {self.base_url}: the image does not decode")
         e, n = self._en(body.lat_deg, body.lon_deg)
-        return GroundFrame(
-            image=cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
-            lat_deg=body.lat_deg,
-            lon_deg=body.lon_deg,
-            e_m=e,
-            n_m=n,
-            heading_deg=body.heading_deg,
-            camera_height_m=body.camera_height_m,
-            camera_pitch_deg=body.camera_pitch_deg,
-            time_s=body.time_s,
-            intrinsics=body.intrinsics,
-        )
+        pose = {k: getattr(body, k) for k in _FRAME_POSE}
+        return GroundFrame(image=cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), e_m=e, n_m=n, **pose)
 
     # -- internals ------------------------------------------------------------------------
     async def _command(self, path: str) -> GroundStatus:
@@ -412,25 +412,7 @@ class GroundLink:
 
     def _to_status(self, b: StatusBody) -> GroundStatus:
         e, n = self._en(b.lat_deg, b.lon_deg)
-        return GroundStatus(
-            state=b.state,
-            lat_deg=b.lat_deg,
-            lon_deg=b.lon_deg,
-            e_m=e,
-            n_m=n,
-            heading_deg=b.heading_deg,
-            speed_m_s=b.speed_m_s,
-            route_id=b.route_id,
-            revision=b.revision,
-            waypoint_index=b.waypoint_index,
-            waypoint_count=b.waypoint_count,
-            battery_pct=b.battery_pct,
-            last_error=b.last_error,
-            boot_id=b.boot_id,
-            backend=b.backend,
-            robot_id=b.robot_id,
-            time_s=b.time_s,
-        )
+        return GroundStatus(e_m=e, n_m=n, **b.model_dump(exclude={"api_version"}))
 
     async def _request(
         self, method: str, path: str, *, what: str, **kwargs: Any

@@ -499,14 +499,17 @@ class SimAgent:
 
     Parameters
     ----------
-    frame, start_en, start_heading_deg, params, time_scale, camera, intrinsics
-        As for :class:`SimQuadruped`.
+    frame
+        The mission's local frame.
     token
         Shared token; a fresh random one by default (``None`` is not allowed here).
     robot_id
         The robot's id; routes for another id are refused.
     host, port
         Loopback address; port 0 picks a free port (kept across restarts).
+    **sim
+        The rest of :class:`SimQuadruped`'s parameters (``start_en``,
+        ``start_heading_deg``, ``params``, ``time_scale``, ``camera``, ``intrinsics``).
 
     Use :meth:`start`, then :attr:`base_url` and :attr:`token` for a
     :class:`~fleet.ground_link.GroundLink`; :meth:`stop` shuts down cleanly,
@@ -518,36 +521,21 @@ class SimAgent:
         self,
         *,
         frame: LocalFrame,
-        start_en: tuple[float, float] = (0.0, 0.0),
-        start_heading_deg: float = 0.0,
-        params: QuadrupedParams | None = None,
-        time_scale: float = 1.0,
-        camera: CameraSource | None = None,
-        intrinsics: CameraIntrinsics | None = None,
         token: str | None = None,
         robot_id: str | None = None,
         host: str = "127.0.0.1",
         port: int = 0,
+        **sim: Any,
     ) -> None:
         self.frame = frame
         self.token = token or new_token()
         self.robot_id = robot_id
-        self._backend_kw: dict[str, Any] = {
-            "frame": frame,
-            "params": params,
-            "time_scale": time_scale,
-            "camera": camera,
-            "intrinsics": intrinsics,
-        }
-        self._pose = (start_en, start_heading_deg, 100.0)
+        self._sim = {"frame": frame, **sim}
         self.backend: SimQuadruped | None = None
         self.server = AgentServer(self._make_app, host=host, port=port, token=self.token)
 
     def _make_app(self) -> Any:
-        (e, n), heading, battery = self._pose
-        self.backend = SimQuadruped(
-            start_en=(e, n), start_heading_deg=heading, battery_pct=battery, **self._backend_kw
-        )
+        self.backend = SimQuadruped(**self._sim)
         return create_app(self.backend, token=self.token, robot_id=self.robot_id)
 
     @property
@@ -559,6 +547,8 @@ class SimAgent:
         return self
 
     def stop(self) -> None:
+        """Shut down cleanly (a later :meth:`restart` starts where the body stands)."""
+        self._remember_body()
         self.server.stop()
 
     def kill(self) -> None:
@@ -576,7 +566,9 @@ class SimAgent:
         if self.backend is not None:
             self.backend.sync()
             k = self.backend.kinematics
-            self._pose = ((k.e_m, k.n_m), k.heading_deg, k.battery_pct)
+            self._sim.update(
+                start_en=(k.e_m, k.n_m), start_heading_deg=k.heading_deg, battery_pct=k.battery_pct
+            )
 
     def __enter__(self) -> SimAgent:
         if not self.server.running:

@@ -36,17 +36,23 @@ def link_to(agent: SimAgent, **kw) -> GroundLink:
     return GroundLink(agent.base_url, token=agent.token, frame=FRAME, **kw)
 
 
+async def statuses_until_completed(link: GroundLink) -> list[GroundStatus]:
+    """Every status of a 50 Hz stream up to and including the first completed one."""
+    seen: list[GroundStatus] = []
+    async with asyncio.timeout(20):
+        async for st in link.status_stream(rate_hz=50):
+            seen.append(st)
+            if st.completed:
+                return seen
+    raise AssertionError("unreachable")
+
+
 async def test_push_and_walk_to_completion_with_progress_in_order(agent) -> None:
     route = patrol(1)
     async with link_to(agent) as link:
         pushed = await link.push_route(route)
         assert pushed.result is RouteResult.APPLIED and pushed.waypoint_count == len(route) == 9
-        seen: list[GroundStatus] = []
-        async with asyncio.timeout(20):
-            async for st in link.status_stream(rate_hz=50):
-                seen.append(st)
-                if st.completed:
-                    break
+        seen = await statuses_until_completed(link)
     indices = [s.waypoint_index for s in seen]
     assert indices == sorted(indices), "progress went backwards"
     assert indices[-1] == 9 and len(set(indices)) >= 5
@@ -88,12 +94,7 @@ async def test_replan_mid_route_continues_without_stopping(agent) -> None:
         new = replan(2)
         pushed = await link.push_route(new)
         assert pushed.result is RouteResult.APPLIED and pushed.waypoint_index == 0
-        after: list[GroundStatus] = []
-        async with asyncio.timeout(20):
-            async for s in link.status_stream(rate_hz=50):
-                after.append(s)
-                if s.completed:
-                    break
+        after = await statuses_until_completed(link)
     assert all(s.revision == 2 for s in after)
     # Until the first new waypoint is reached the robot never stood still.
     first_leg = [s for s in after if s.waypoint_index == 0]
