@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from mission.commands import calibrate, sim, validate
+from mission.commands import calibrate, ground_agent, sim, validate
 
 __all__ = ["COMMANDS"]
 
 #: Registered in this order in ``coglance --help``.
-COMMANDS = (validate, calibrate, sim)
+COMMANDS = (validate, calibrate, ground_agent, sim)
