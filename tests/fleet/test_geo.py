@@ -194,7 +194,8 @@ def test_a_contained_segment_has_contained_points(a, b) -> None:
     if fence.contains_segment(a, b):
         ts = np.linspace(0, 1, 25)
         pts = np.outer(1 - ts, a) + np.outer(ts, b)
-        assert fence.contains_points(pts).all()
+        # interpolation may land 1e-14 m past a boundary the segment runs along
+        assert (fence.distances_to_boundary(pts) >= -1e-9).all()
 
 
 @settings(max_examples=60, deadline=None)
