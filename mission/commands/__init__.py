@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from mission.commands import sim, validate
+from mission.commands import sim, teach, validate
 
 __all__ = ["COMMANDS"]
 
 #: Registered in this order in ``coglance --help``.
-COMMANDS = (validate, sim)
+COMMANDS = (validate, sim, teach)

@@ -1,0 +1,62 @@
+"""The teacher: pseudo-labels from a vision-language model with contextual self-review.
+
+Pipeline (paper §Perceptual Uncertainty Detection): the VLM names occluders as short
+detector keywords; an open-vocabulary detector + segmenter turns keywords into
+candidate masks; in a multi-turn self-review the VLM sees its candidates as lettered
+overlays and keeps, drops or re-keywords each one and assigns platform labels. The
+accepted masks are written as a YOLO-seg + COCO dataset with per-frame provenance.
+
+Modules, one concept each:
+
+* :mod:`~perception.teacher.vlm` — OpenAI-compatible chat-completions client
+* :mod:`~perception.teacher.prompts` — versioned prompt files + platform context
+* :mod:`~perception.teacher.contract` — strict parser/formatter of the answers
+* :mod:`~perception.teacher.segmenter` — the open-vocabulary segmentation interface
+* :mod:`~perception.teacher.grounded_sam2` — Grounding DINO + SAM 2 adapter (optional)
+* :mod:`~perception.teacher.overlay` — lettered mask overlays
+* :mod:`~perception.teacher.loop` — one frame: single pass or self-review
+* :mod:`~perception.teacher.dataset` — YOLO-seg / COCO writers
+* :mod:`~perception.teacher.run` — a directory of frames → dataset + provenance
+"""
+
+from __future__ import annotations
+
+from perception.teacher.errors import (
+    AnswerFormatError,
+    AnswerProblem,
+    SegmenterUnavailable,
+    TeacherError,
+    VlmRejected,
+    VlmRequestError,
+    VlmTimeout,
+)
+from perception.teacher.loop import FrameLabelError, FrameTrace, LoopSettings, label_frame
+from perception.teacher.prompts import PlatformContext, PromptSet
+from perception.teacher.run import FrameSource, TeachReport, discover_frames, teach
+from perception.teacher.segmenter import Candidate, OpenVocabSegmenter
+from perception.teacher.vlm import ChatClient, ChatReply, VlmConfig
+
+__all__ = [
+    "AnswerFormatError",
+    "AnswerProblem",
+    "Candidate",
+    "ChatClient",
+    "ChatReply",
+    "FrameLabelError",
+    "FrameSource",
+    "FrameTrace",
+    "LoopSettings",
+    "OpenVocabSegmenter",
+    "PlatformContext",
+    "PromptSet",
+    "SegmenterUnavailable",
+    "TeachReport",
+    "TeacherError",
+    "VlmConfig",
+    "VlmRejected",
+    "VlmRequestError",
+    "VlmTimeout",
+    "discover_frames",
+    "label_frame",
+    "teach",
+]
