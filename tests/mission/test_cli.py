@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -16,7 +17,9 @@ def test_validate_prints_a_summary(capsys) -> None:
     assert "construction-site' OK" in out
     assert "geofence.plan" in out and "ha" in out
     assert "robot       uav (aerial" in out and "robot       spot (ground" in out
-    assert "alpha=0.15" in out and "obstacles   3" in out
+    # the obstacle layer is the simulated world's (coglance sim obstacles): its count
+    # follows the world generator, so only its presence is checked here
+    assert "alpha=0.15" in out and re.search(r"obstacles   \d+ \(\d+ m²\)", out)
 
 
 def test_validate_json_is_machine_readable(capsys) -> None:
