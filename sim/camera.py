@@ -282,8 +282,8 @@ class Camera:
     def ground_points(self, uv: np.ndarray, *, up_m: float = 0.0) -> np.ndarray:
         """Where the rays through pixels ``(n, 2)`` meet the plane ``up = up_m``.
 
-        Returns ``(n, 3)`` ENU points; rows are NaN-free only where the ray goes down
-        to the plane — rays that never meet it give ``inf``.
+        Returns ``(n, 3)`` ENU points; a ray that never meets the plane (level or
+        pointing up) gives a row of ``inf``.
         """
         rays = self.pixel_rays(uv)
         h = self.pose.up_m - up_m
@@ -334,6 +334,10 @@ class Camera:
         return {"intrinsics": self.intrinsics.to_json(), "pose": self.pose.to_json()}
 
 
+def _posed(sensor: Intrinsics, width_px: int, height_px: int, **pose: float) -> Camera:
+    return Camera(intrinsics=sensor.scaled(width_px, height_px), pose=CameraPose(**pose))
+
+
 def aerial_camera(
     east_m: float,
     north_m: float,
@@ -346,16 +350,16 @@ def aerial_camera(
     height_px: int = 240,
 ) -> Camera:
     """The drone's camera: IMX477 + 6 mm lens, default 10 m up, pitched 45° down."""
-    return Camera(
-        intrinsics=AERIAL_SENSOR.scaled(width_px, height_px),
-        pose=CameraPose(
-            east_m=east_m,
-            north_m=north_m,
-            up_m=alt_m,
-            yaw_deg=yaw_deg,
-            pitch_deg=pitch_deg,
-            roll_deg=roll_deg,
-        ),
+    return _posed(
+        AERIAL_SENSOR,
+        width_px,
+        height_px,
+        east_m=east_m,
+        north_m=north_m,
+        up_m=alt_m,
+        yaw_deg=yaw_deg,
+        pitch_deg=pitch_deg,
+        roll_deg=roll_deg,
     )
 
 
@@ -371,14 +375,14 @@ def ground_camera(
     height_px: int = 240,
 ) -> Camera:
     """The ground robot's camera: GoPro HERO10 Linear, 0.5 m high, near-horizontal."""
-    return Camera(
-        intrinsics=GROUND_SENSOR.scaled(width_px, height_px),
-        pose=CameraPose(
-            east_m=east_m,
-            north_m=north_m,
-            up_m=height_m,
-            yaw_deg=yaw_deg,
-            pitch_deg=pitch_deg,
-            roll_deg=roll_deg,
-        ),
+    return _posed(
+        GROUND_SENSOR,
+        width_px,
+        height_px,
+        east_m=east_m,
+        north_m=north_m,
+        up_m=height_m,
+        yaw_deg=yaw_deg,
+        pitch_deg=pitch_deg,
+        roll_deg=roll_deg,
     )

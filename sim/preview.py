@@ -40,6 +40,12 @@ class Tile:
     caption: str
 
 
+def _outlined(img: np.ndarray, text: str, at: tuple[int, int], color: tuple[int, int, int]) -> None:
+    """Text in ``color`` on a black outline, readable on any background."""
+    for c, thick in (((0, 0, 0), 3), (color, 1)):
+        cv2.putText(img, text, at, cv2.FONT_HERSHEY_SIMPLEX, 0.5, c, thick, cv2.LINE_AA)
+
+
 def draw_tile(tile: Tile, *, scale: int = 2) -> np.ndarray:
     """The tile's image enlarged ``scale`` times with its labels drawn on (RGB)."""
     img = cv2.resize(tile.rgb, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
@@ -52,26 +58,7 @@ def draw_tile(tile: Tile, *, scale: int = 2) -> np.ndarray:
         pts = np.rint(np.asarray(poly) * scale).astype(np.int32)
         cv2.polylines(img, [pts], True, LABEL_COLORS[label], 1, cv2.LINE_AA)
         c = pts.mean(axis=0).astype(int)
-        cv2.putText(
-            img,
-            label[0].upper(),
-            (int(c[0]) - 5, int(c[1]) + 5),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.5,
-            (0, 0, 0),
-            3,
-            cv2.LINE_AA,
-        )
-        cv2.putText(
-            img,
-            label[0].upper(),
-            (int(c[0]) - 5, int(c[1]) + 5),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.5,
-            LABEL_COLORS[label],
-            1,
-            cv2.LINE_AA,
-        )
+        _outlined(img, label[0].upper(), (int(c[0]) - 5, int(c[1]) + 5), LABEL_COLORS[label])
     for cls, (x0, y0, x1, y1), note in tile.boxes:
         color = _BOX_COLORS[cls]
         p0 = (round(x0 * scale), round(y0 * scale))

@@ -18,11 +18,12 @@ import numpy as np
 from scipy import ndimage
 
 from coglance.labels import PlatformLabel
+from sim.appearance import FrameLook
 from sim.camera import Camera
-from sim.scene_render import Rendered
+from sim.scene_render import Rendered, render
 from sim.world import Distractor, Occluder, Person, World
 
-__all__ = ["FrameTruth", "OccluderView", "TargetView", "frame_truth"]
+__all__ = ["FrameTruth", "OccluderView", "TargetView", "frame_truth", "observe"]
 
 Box = tuple[float, float, float, float]
 
@@ -203,3 +204,16 @@ def frame_truth(world: World, frame: Rendered) -> FrameTruth:
                 )
             )
     return FrameTruth(camera=frame.camera, occluders=tuple(occ), targets=tuple(targets))
+
+
+def observe(
+    world: World, camera: Camera, look: FrameLook | None = None
+) -> tuple[Rendered, FrameTruth]:
+    """Render ``world`` from ``camera`` (this process's renderer) with its ground truth.
+
+    What the mission controller calls at a robot's telemetry pose: the frame (RGB,
+    instance ids) and what it shows (occluders with masks and labels, people and
+    distractors with visible fractions).
+    """
+    frame = render(world, camera, look)
+    return frame, frame_truth(world, frame)

@@ -140,8 +140,34 @@ class Occluder:
         }
 
 
+class _Placed:
+    """What people and distractors share: an ENU ground point and parts above it."""
+
+    instance_id: int
+    east_m: float
+    north_m: float
+    parts: tuple[Part, ...]
+
+    @property
+    def height_m(self) -> float:
+        return max(p.top_up_m for p in self.parts)
+
+    @property
+    def position(self) -> np.ndarray:
+        """ENU ground point under it (``up = 0``)."""
+        return np.array([self.east_m, self.north_m, 0.0])
+
+    def _placed_json(self) -> dict[str, Any]:
+        return {
+            "instance_id": self.instance_id,
+            "east_m": round(self.east_m, 3),
+            "north_m": round(self.north_m, 3),
+            "height_m": round(self.height_m, 3),
+        }
+
+
 @dataclass(frozen=True, kw_only=True)
-class Person:
+class Person(_Placed):
     """A person to be found. ``host_id`` is the occluder they hide under/behind/inside."""
 
     person_id: str
@@ -155,23 +181,11 @@ class Person:
     host_id: str | None
     parts: tuple[Part, ...]
 
-    @property
-    def height_m(self) -> float:
-        return max(p.top_up_m for p in self.parts)
-
-    @property
-    def position(self) -> np.ndarray:
-        """ENU ground point under the person."""
-        return np.array([self.east_m, self.north_m, 0.0])
-
     def to_json(self) -> dict[str, Any]:
         return {
             "id": self.person_id,
-            "instance_id": self.instance_id,
-            "east_m": round(self.east_m, 3),
-            "north_m": round(self.north_m, 3),
+            **self._placed_json(),
             "yaw_deg": round(self.yaw_deg, 2),
-            "height_m": round(self.height_m, 3),
             "posture": self.posture.value,
             "clothing": self.clothing.value,
             "placement": self.placement.value,
@@ -180,7 +194,7 @@ class Person:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Distractor:
+class Distractor(_Placed):
     """A person-sized object that is not a person (post, bag, crate, barrel)."""
 
     distractor_id: str
@@ -190,23 +204,8 @@ class Distractor:
     north_m: float
     parts: tuple[Part, ...]
 
-    @property
-    def height_m(self) -> float:
-        return max(p.top_up_m for p in self.parts)
-
-    @property
-    def position(self) -> np.ndarray:
-        return np.array([self.east_m, self.north_m, 0.0])
-
     def to_json(self) -> dict[str, Any]:
-        return {
-            "id": self.distractor_id,
-            "instance_id": self.instance_id,
-            "kind": self.kind.value,
-            "east_m": round(self.east_m, 3),
-            "north_m": round(self.north_m, 3),
-            "height_m": round(self.height_m, 3),
-        }
+        return {"id": self.distractor_id, "kind": self.kind.value, **self._placed_json()}
 
 
 #: What a world may be asked to look up by instance id.

@@ -224,3 +224,13 @@ def test_the_sensor_intrinsics_scale_with_the_image(renderer, brush_world: World
     assert AERIAL_SENSOR.scaled(160, 120).hfov_deg == pytest.approx(
         AERIAL_SENSOR.scaled(640, 480).hfov_deg
     )
+
+
+def test_observe_renders_a_world_at_a_pose_with_its_ground_truth(brush_world: World) -> None:
+    from sim.truth import observe
+
+    target = brush_world.occlusions[0].footprint.centroid
+    frame, truth = observe(brush_world, aerial_camera(target.x, target.y - 10.0))
+    assert frame.rgb.shape == (240, 320, 3) and frame.rgb.dtype == np.uint8
+    assert brush_world.occlusions[0].occluder_id in {v.occluder_id for v in truth.occlusions}
+    assert truth.camera.pose.up_m == 10.0
