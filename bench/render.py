@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from mission.spec import load_mission
 from sim.appearance import FrameLook, SceneLook
 from sim.camera import aerial_camera
@@ -51,18 +53,20 @@ def cameras(world: World, n: int, w: int, h: int) -> list:
 
 
 def time_frames(r: SceneRenderer, world: World, cams: list, *, whole: bool) -> tuple[float, float]:
-    """Mean wall and CPU milliseconds per frame."""
+    """Median wall and CPU milliseconds per frame (medians: the machine is shared)."""
     looks = [FrameLook.sample(k) for k in range(len(cams))]
     for cam in cams[:2]:  # warm up
         r.render(cam, looks[0])
-    w0, c0 = time.perf_counter(), time.process_time()
+    walls, cpus = [], []
     for cam, look in zip(cams, looks, strict=True):
+        w0, c0 = time.perf_counter(), time.process_time()
         if whole:
             frame_truth(world, r.render(cam, look))
         else:
             r._draw(r._scene, cam, look)
-    n = len(cams)
-    return (time.perf_counter() - w0) / n * 1e3, (time.process_time() - c0) / n * 1e3
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return float(np.median(walls)) * 1e3, float(np.median(cpus)) * 1e3
 
 
 def main() -> int:
@@ -92,7 +96,8 @@ def main() -> int:
         f"generate {gen_ms:.0f} ms, load into TinyRenderer {load_ms:.0f} ms"
     )
     print()
-    print(f"{'size':>9}  {'what':<38} {'wall ms':>8} {'cpu ms':>8}  {'cpu / baseline':>14}")
+    head = f"{'size':>9}  {'what (median per frame)':<42} {'wall ms':>8} {'cpu ms':>8}"
+    print(f"{head}  {'cpu / baseline':>14}")
     for w, h in ((320, 240), (640, 480)):
         cams = cameras(world, args.views, w, h)
         r.load(ground_only, SceneLook.sample(spec.world.seed, spec.world.scenario))
@@ -105,7 +110,7 @@ def main() -> int:
             ("scene draw (TinyRenderer)", draw),
             ("whole frame (+people pass, sensor, truth)", whole),
         ):
-            print(f"{w:>4}x{h:<4}  {what:<38} {wall:8.1f} {cpu:8.1f}  {cpu / base[1]:14.2f}")
+            print(f"{w:>4}x{h:<4}  {what:<42} {wall:8.1f} {cpu:8.1f}  {cpu / base[1]:14.2f}")
     r.close()
 
     out = Path(tempfile.mkdtemp(prefix="coglance-bench-ds-"))

@@ -89,16 +89,7 @@ class Intrinsics:
         name: str,
     ) -> Intrinsics:
         """Intrinsics of a full sensor readout from its lens and pixel pitch."""
-        f = focal_mm * 1000.0 / pixel_um
-        return cls(
-            fx_px=f,
-            fy_px=f,
-            cx_px=sensor_width_px / 2.0,
-            cy_px=sensor_height_px / 2.0,
-            width_px=sensor_width_px,
-            height_px=sensor_height_px,
-            name=name,
-        )
+        return cls._centred(focal_mm * 1000.0 / pixel_um, sensor_width_px, sensor_height_px, name)
 
     @classmethod
     def from_fov(cls, *, width_px: int, height_px: int, hfov_deg: float, name: str) -> Intrinsics:
@@ -106,9 +97,14 @@ class Intrinsics:
         if not 0.0 < hfov_deg < 170.0:
             raise SimulationError(f"hfov_deg must be in (0, 170), got {hfov_deg}")
         f = 0.5 * width_px / math.tan(math.radians(hfov_deg) / 2.0)
+        return cls._centred(f, width_px, height_px, name)
+
+    @classmethod
+    def _centred(cls, f_px: float, width_px: int, height_px: int, name: str) -> Intrinsics:
+        """Square pixels of focal length ``f_px`` and a centred principal point."""
         return cls(
-            fx_px=f,
-            fy_px=f,
+            fx_px=f_px,
+            fy_px=f_px,
             cx_px=width_px / 2.0,
             cy_px=height_px / 2.0,
             width_px=width_px,

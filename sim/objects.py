@@ -142,19 +142,21 @@ def _offset(e: float, n: float, yaw_deg: float, along: float, across: float) -> 
 Size = tuple[float, float, float]  # length (along the heading), width, height in metres
 
 
-def _box(
+def _part(
+    shape: Shape,
     e: float,
     n: float,
     size: Size,
     role: Role,
     surface: Surface,
     color: RGB,
-    yaw: float = 0.0,
-    base: float = 0.0,
+    yaw: float,
+    base: float,
+    **extra: float | int,
 ) -> Part:
     length, width, height = size
     return Part(
-        shape=Shape.BOX,
+        shape=shape,
         east_m=e,
         north_m=n,
         base_up_m=base,
@@ -165,23 +167,28 @@ def _box(
         role=role,
         surface=surface,
         color_rgb=color,
-    )
+        **extra,
+    )  # type: ignore[arg-type]
+
+
+def _box(
+    e: float,
+    n: float,
+    size: Size,
+    role: Role,
+    surface: Surface,
+    color: RGB,
+    yaw: float = 0.0,
+    base: float = 0.0,
+) -> Part:
+    return _part(Shape.BOX, e, n, size, role, surface, color, yaw, base)
 
 
 def _cyl(
     e: float, n: float, diameter: float, height: float, role: Role, surface: Surface, color: RGB
 ) -> Part:
-    return Part(
-        shape=Shape.CYLINDER,
-        east_m=e,
-        north_m=n,
-        length_m=diameter,
-        width_m=diameter,
-        height_m=height,
-        role=role,
-        surface=surface,
-        color_rgb=color,
-    )
+    size = (diameter, diameter, height)
+    return _part(Shape.CYLINDER, e, n, size, role, surface, color, 0.0, 0.0)
 
 
 def _blob(
@@ -198,22 +205,20 @@ def _blob(
     lump: float = 0.22,
     underside: float = 1.0,
 ) -> Part:
-    length, width, height = size
-    return Part(
-        shape=Shape.ELLIPSOID,
-        east_m=e,
-        north_m=n,
-        base_up_m=base,
-        length_m=length,
-        width_m=width,
-        height_m=height,
-        yaw_deg=yaw,
-        role=role,
-        surface=surface,
-        color_rgb=color,
+    seed = int(rng.integers(2**31 - 1))
+    return _part(
+        Shape.ELLIPSOID,
+        e,
+        n,
+        size,
+        role,
+        surface,
+        color,
+        yaw,
+        base,
         lumpiness=lump,
         underside=underside,
-        seed=int(rng.integers(2**31 - 1)),
+        seed=seed,
     )
 
 

@@ -168,6 +168,9 @@ class _Client:
         pb.resetSimulation(physicsClientId=self.cid)
         self.tex = {}
         self.instance_of: list[int] = []
+        self.rgba: list[list[float]] = []
+        self.spheres: list[tuple[float, float, float, float]] = []  # ENU centre, radius
+        self.shown = np.ones(0, dtype=bool)
 
     def texture(self, key: TextureKey) -> int:
         if key not in self.tex:
@@ -175,15 +178,23 @@ class _Client:
         return self.tex[key]
 
     def add(
-        self, mesh: Mesh, *, color: Sequence[float], texture: TextureKey, instance: int
+        self,
+        mesh: Mesh,
+        *,
+        color: Sequence[float],
+        texture: TextureKey,
+        instance: int,
+        cull: bool = True,
     ) -> None:
+        """Add a body; ``cull`` lets :meth:`cull` hide it when it is out of view."""
+        rgba = [float(color[0]), float(color[1]), float(color[2]), 1.0]
         vs = pb.createVisualShape(
             pb.GEOM_MESH,
             vertices=mesh.vertices.tolist(),
             indices=mesh.indices.ravel().tolist(),
             normals=mesh.normals.tolist(),
             uvs=mesh.uvs.tolist(),
-            rgbaColor=[float(color[0]), float(color[1]), float(color[2]), 1.0],
+            rgbaColor=rgba,
             physicsClientId=self.cid,
         )
         uid = pb.createMultiBody(baseVisualShapeIndex=vs, physicsClientId=self.cid)
@@ -192,10 +203,55 @@ class _Client:
         )
         while len(self.instance_of) <= uid:
             self.instance_of.append(0)
+            self.rgba.append(rgba)
+            self.spheres.append((0.0, 0.0, 0.0, np.inf))
         self.instance_of[uid] = instance
+        self.rgba[uid] = rgba
+        if cull:
+            lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+            c = (lo + hi) / 2.0
+            self.spheres[uid] = (
+                float(c[0]),
+                float(c[1]),
+                float(c[2]),
+                float(np.linalg.norm(hi - lo) / 2),
+            )
 
     def finish(self) -> None:
         self.lut = np.array([*self.instance_of, 0], dtype=np.int32)
+        self.shown = np.ones(len(self.instance_of), dtype=bool)
+        self._spheres = np.array(self.spheres).reshape(-1, 4)
+
+    def cull(self, camera: Camera, origin: np.ndarray) -> None:
+        """Hide the bodies whose bounding sphere is out of ``camera``'s view.
+
+        TinyRenderer transforms every triangle of every body it draws, in view or not,
+        but skips a body whose colour has zero alpha; only bodies whose visibility
+        changed since the last frame are touched.
+        """
+        if not len(self.shown):
+            return
+        sph = self._spheres
+        finite = np.isfinite(sph[:, 3])
+        uv, z = camera.project(sph[:, :3] + origin)
+        k = camera.intrinsics
+        r = np.where(finite, sph[:, 3], 0.0)
+        # a sphere at depth z > r spans at most f·r / sqrt(z² − r²) pixels from its centre
+        rpx = r * max(k.fx_px, k.fy_px) / np.sqrt(np.maximum(z * z - r * r, 1e-9))
+        visible = (z > -r) & (
+            (z <= r)
+            | (
+                (uv[:, 0] > -rpx)
+                & (uv[:, 0] < k.width_px + rpx)
+                & (uv[:, 1] > -rpx)
+                & (uv[:, 1] < k.height_px + rpx)
+            )
+        )
+        visible |= ~finite
+        for uid in np.nonzero(visible != self.shown)[0]:
+            rgba = self.rgba[uid] if visible[uid] else [*self.rgba[uid][:3], 0.0]
+            pb.changeVisualShape(int(uid), -1, rgbaColor=rgba, physicsClientId=self.cid)
+        self.shown = visible
 
     def close(self) -> None:
         if pb.isConnected(self.cid):
@@ -243,6 +299,7 @@ class SceneRenderer:
         ``look`` defaults to :meth:`SceneLook.sample` of the world's seed and scenario.
         """
         look = look if look is not None else SceneLook.sample(world.seed or 0, world.scenario)
+        self.world = None  # until the new one is completely built
         x0, y0, x1, y1 = world.ground_bounds
         self._origin = np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0])
         self._scene.reset()
@@ -289,12 +346,13 @@ class SceneRenderer:
         for polys, up, color, key in layers:
             m = _flat_mesh(polys, up, self._origin)
             if m is not None:
-                self._scene.add(m, color=color, texture=key, instance=0)
+                self._scene.add(m, color=color, texture=key, instance=0, cull=False)
         self._scene.add(
             _ground_mesh(world.ground_bounds, self._origin),
             color=look.ground_tint,
             texture=ground_key,
             instance=0,
+            cull=False,
         )
         self._scene.finish()
         self._targets.finish()
@@ -334,6 +392,7 @@ class SceneRenderer:
     ) -> tuple[np.ndarray, np.ndarray]:
         assert self.look is not None
         w, h = camera.width_px, camera.height_px
+        client.cull(camera, self._origin)
         _, _, rgba, _, seg = pb.getCameraImage(
             w,
             h,

@@ -234,3 +234,26 @@ def test_observe_renders_a_world_at_a_pose_with_its_ground_truth(brush_world: Wo
     assert frame.rgb.shape == (240, 320, 3) and frame.rgb.dtype == np.uint8
     assert brush_world.occlusions[0].occluder_id in {v.occluder_id for v in truth.occlusions}
     assert truth.camera.pose.up_m == 10.0
+
+
+def test_hiding_bodies_out_of_view_changes_no_pixel(
+    renderer, construction_world: World, monkeypatch
+) -> None:  # type: ignore[no-untyped-def]
+    import sim.scene_render as sr
+
+    renderer.load(construction_world)
+    c = construction_world.occlusions[0].footprint.centroid
+    cams = [
+        aerial_camera(c.x, c.y - 10.0, yaw_deg=0.0),
+        ground_camera(c.x - 4.0, c.y, yaw_deg=90.0, pitch_deg=5.0),
+        aerial_camera(
+            c.x + 3.0, c.y + 9.0, yaw_deg=200.0, roll_deg=8.0, width_px=640, height_px=480
+        ),
+    ]
+    culled = [renderer.render(cam).instance for cam in cams]
+    again = renderer.render(cams[0]).instance  # after other views: same picture
+    assert np.array_equal(again, culled[0])
+    monkeypatch.setattr(sr._Client, "cull", lambda self, camera, origin: None)
+    renderer.load(construction_world)  # every body shown
+    for cam, seen in zip(cams, culled, strict=True):
+        assert np.array_equal(renderer.render(cam).instance, seen)
