@@ -1,0 +1,214 @@
+"""Onboard perception speed: occlusion + person detection per frame through onnxruntime.
+
+Runs both ONNX models on a 320×240 frame with a camera pose (so footprints and ground
+points are georeferenced too, as on board), with 1 and 2 onnxruntime threads, each in a
+fresh process that never imports PyTorch, and prints the median and p95 milliseconds
+per frame (both models together: letterbox, inference, decoding, georeferencing), the
+inference-only share, and the peak resident memory of that process. Target: ≤ 20 ms per
+frame with 2 threads.
+
+Models: ``--occlusion`` / ``--detector`` paths; else the shipped weights
+(``perception/weights/*.onnx``) when they exist; else randomly initialised networks of
+the default architecture exported on the spot — the output says which. Random weights
+give random detections: their decoding is pinned to a fixed number of instances per
+frame (``--instances``, at confidence 0) so the decode cost is that of a busy frame.
+
+    python bench/perception.py [--frames 300] [--occlusion M.onnx] [--detector M.onnx]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+SHIPPED = REPO / "perception" / "weights"
+TARGET_MS = 20.0
+
+
+def _frame():
+    from perception.types import CameraIntrinsics, CameraPose, Frame
+
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    import cv2
+
+    for _ in range(8):  # some structure, so the image is not pure noise
+        c = tuple(int(v) for v in rng.integers(0, 255, 3))
+        x, y = (int(v) for v in rng.integers(0, 300, 2))
+        cv2.rectangle(img, (x, y % 220), (x + 40, y % 220 + 30), c, -1)
+    return Frame(
+        image_bgr=img,
+        pose=CameraPose(east_m=0, north_m=0, up_m=10, yaw_deg=0, pitch_deg=-45),
+        intrinsics=CameraIntrinsics.from_fov(width_px=320, height_px=240, hfov_deg=70),
+    )
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident memory of this process since exec (``VmHWM``; ``ru_maxrss`` would
+    include the parent's peak from before the fork)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def worker(args: argparse.Namespace) -> None:
+    from perception.runtime import OcclusionSegmenter, PersonDetector
+
+    conf = 0.0 if args.random else None
+    k = args.instances if args.random else 50
+    kw = {"threads": args.threads, "spin": args.spin, "conf_threshold": conf, "max_det": k}
+    seg = OcclusionSegmenter(args.occlusion, **kw)
+    det = PersonDetector(args.detector, **kw)
+    frame = _frame()
+    x_occ = np.zeros((1, 3, *seg.backend.input_hw), np.float32)
+    x_det = np.zeros((1, 3, *det.backend.input_hw), np.float32)
+    total, infer, counts = [], [], []
+    for i in range(args.warmup + args.frames):
+        t0 = time.perf_counter()
+        occ = seg.predict(frame)
+        dets = det.predict(frame)
+        t1 = time.perf_counter()
+        seg.backend.session.run(None, {"images": x_occ})
+        det.backend.session.run(None, {"images": x_det})
+        t2 = time.perf_counter()
+        if i >= args.warmup:
+            total.append(1000 * (t1 - t0))
+            infer.append(1000 * (t2 - t1))
+            counts.append((len(occ), len(dets)))
+    peak_mb = _peak_rss_mb()
+    assert "torch" not in sys.modules, "the onboard runtime must not import torch"
+    print(
+        json.dumps(
+            {
+                "threads": args.threads,
+                "median_ms": float(np.median(total)),
+                "p95_ms": float(np.percentile(total, 95)),
+                "infer_median_ms": float(np.median(infer)),
+                "peak_rss_mb": peak_mb,
+                "instances": [
+                    float(np.mean([c[0] for c in counts])),
+                    float(np.mean([c[1] for c in counts])),
+                ],
+            }
+        )
+    )
+
+
+def _export_random(tmp: Path) -> tuple[Path, Path]:
+    import torch
+
+    from perception.data.samples import Task
+    from perception.export import export_onnx
+    from perception.model_card import ModelCard
+    from perception.models.centernet import build_model
+    from perception.training.checkpoint import save_checkpoint
+    from perception.training.trainer import ARCHITECTURES, input_size_for
+
+    paths = []
+    for task, names in (
+        (Task.OCCLUSION, ("ground", "either", "both")),
+        (Task.DETECTOR, ("person", "post", "bag", "crate")),
+    ):
+        torch.manual_seed(0)
+        net = build_model(task, names, ARCHITECTURES["nano"])
+        card = ModelCard(
+            task=task,
+            class_names=names,
+            input_hw=input_size_for(320, 240),
+            architecture=ARCHITECTURES["nano"].to_dict(),
+        )
+        ck = tmp / f"{task.value}.pt"
+        save_checkpoint(ck, {"card": card.to_dict(), "model": net.state_dict()})
+        paths.append(export_onnx(ck, tmp / f"{task.value}.onnx").path)
+    return paths[0], paths[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--occlusion", type=Path)
+    ap.add_argument("--detector", type=Path)
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--warmup", type=int, default=30)
+    ap.add_argument(
+        "--instances", type=int, default=8, help="decoded per model per frame (random weights)"
+    )
+    ap.add_argument("--spin", action="store_true", help="let onnxruntime threads busy-wait")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--random", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        worker(args)
+        return
+    with tempfile.TemporaryDirectory() as tmpdir:
+        random = False
+        occ, det = args.occlusion, args.detector
+        if occ is None and det is None and (SHIPPED / "occlusion.onnx").is_file():
+            occ, det = SHIPPED / "occlusion.onnx", SHIPPED / "detector.onnx"
+            source = "shipped weights"
+        elif occ is None or det is None:
+            occ, det = _export_random(Path(tmpdir))
+            random = True
+            source = (
+                "RANDOMLY INITIALISED nano networks (no trained weights yet); decoding pinned "
+                f"to {args.instances} instances per model per frame"
+            )
+        else:
+            source = f"{occ} + {det}"
+        rows = []
+        for threads in (1, 2):
+            cmd = (
+                [
+                    sys.executable,
+                    __file__,
+                    "--worker",
+                    "--threads",
+                    str(threads),
+                    "--occlusion",
+                    str(occ),
+                    "--detector",
+                    str(det),
+                    "--frames",
+                    str(args.frames),
+                    "--warmup",
+                    str(args.warmup),
+                    "--instances",
+                    str(args.instances),
+                ]
+                + (["--random"] if random else [])
+                + (["--spin"] if args.spin else [])
+            )
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+            rows.append(json.loads(out.strip().splitlines()[-1]))
+    print(f"models: {source}")
+    print(
+        f"frame 320x240, {args.frames} frames after {args.warmup} warm-up, per frame = occlusion "
+        f"+ detection, onnxruntime thread spinning {'on' if args.spin else 'off'}"
+    )
+    head = ("threads", "median ms", "p95 ms", "infer ms", "peak RSS MB", "vs 20 ms")
+    print(" ".join(f"{h:>{w}}" for h, w in zip(head, (7, 10, 8, 9, 12, 9), strict=True)))
+    for r in rows:
+        print(
+            f"{r['threads']:>7} {r['median_ms']:>10.2f} {r['p95_ms']:>8.2f} "
+            f"{r['infer_median_ms']:>9.2f} {r['peak_rss_mb']:>12.1f} "
+            f"{r['median_ms'] / TARGET_MS:>8.2f}x"
+        )
+    print(f"2 threads / 1 thread (median): {rows[1]['median_ms'] / rows[0]['median_ms']:.2f}")
+
+
+if __name__ == "__main__":
+    main()

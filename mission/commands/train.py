@@ -1,0 +1,105 @@
+"""``coglance train occlusion|detector``: train the onboard occlusion model or person detector."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def _imgsz(text: str) -> tuple[int, int]:
+    try:
+        if "x" in text.lower():
+            w, h = (int(v) for v in text.lower().split("x"))
+        else:
+            w = h = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT or one number, got {text!r}"
+        ) from None
+    return (w, h)
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "train",
+        help="train the occlusion model or the person detector",
+        description=(
+            "Train a model from a labelled dataset (YOLO data.yaml or COCO instances; see "
+            "the README) with augmentation, validation every epoch, best/last checkpoints, "
+            "metrics.csv and curves.png in RUN_DIR. Interrupt with Ctrl-C and continue "
+            "with --resume. The same --seed gives the same weights on CPU (same --threads)."
+        ),
+    )
+    p.add_argument("task", choices=["occlusion", "detector"])
+    p.add_argument("--data", type=Path, help="dataset folder or file (not needed with --resume)")
+    p.add_argument("--out", type=Path, required=True, metavar="RUN_DIR")
+    p.add_argument("--epochs", type=int, default=None, help="number of epochs (default 30)")
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument(
+        "--imgsz", type=_imgsz, default=(320, 240), help="frame size WxH (default 320x240)"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:1 …")
+    p.add_argument("--arch", default="nano", choices=["nano", "small", "tiny"])
+    p.add_argument("--lr", type=float, default=1e-2)
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--no-augment", action="store_true", help="train without augmentation")
+    p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from coglance.errors import PerceptionError
+    from perception.data.samples import Task
+    from perception.training.trainer import TrainConfig, train
+
+    task = Task(args.task)
+    if args.resume:
+        from perception.training.checkpoint import load_checkpoint
+
+        stored = (
+            load_checkpoint(args.out / "last.pt")["config"]
+            if (args.out / "last.pt").is_file()
+            else None
+        )
+        if stored is None:
+            raise PerceptionError(f"{args.out}: nothing to resume (no last.pt)")
+        cfg = TrainConfig.from_dict(
+            {
+                **stored,
+                "out": str(args.out),
+                "epochs": args.epochs or stored["epochs"],
+                "device": args.device,
+                "threads": args.threads or stored.get("threads"),
+            }
+        )
+        if cfg.task is not task:
+            raise PerceptionError(
+                f"{args.out}: the run trains the {cfg.task.value} model, not {task.value}"
+            )
+    else:
+        if args.data is None:
+            raise PerceptionError("--data is required (unless --resume)")
+        cfg = TrainConfig(
+            task=task,
+            data=args.data,
+            out=args.out,
+            epochs=args.epochs or 30,
+            batch=args.batch,
+            imgsz=args.imgsz,
+            seed=args.seed,
+            device=args.device,
+            arch=args.arch,
+            lr=args.lr,
+            augment=not args.no_augment,
+            threads=args.threads,
+        )
+    result = train(cfg, resume=args.resume, progress=not args.no_progress)
+    print(
+        f"best epoch {result.best_epoch} (val joint F1 {result.best_fitness:.3f}): {result.best}\n"
+        f"last: {result.last}\nmetrics: {cfg.out / 'metrics.csv'}, curves: {cfg.out / 'curves.png'}"
+    )
+    return 0

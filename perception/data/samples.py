@@ -1,0 +1,254 @@
+"""Labelled images as the readers hand them over, and as training/evaluation use them.
+
+A reader (:mod:`perception.data.yolo`, :mod:`perception.data.coco`) produces a
+:class:`LabelledSet`: the class names and, per image, its path and its
+:class:`Annotation` s in *normalised* image coordinates (x / width, y / height, the
+continuous convention of :mod:`perception.types`), so nothing has to open an image to
+list a dataset. :meth:`LabelledImage.load` reads the image and turns the annotations
+into pixel boxes and boolean masks (a :class:`Sample`).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from coglance.errors import PerceptionError
+from perception.data.metadata import FrameMetadata
+
+__all__ = [
+    "Annotation",
+    "LabelledImage",
+    "LabelledSet",
+    "Sample",
+    "Task",
+    "load_image_bgr",
+    "rasterise_polygons",
+]
+
+
+class Task(enum.Enum):
+    """What a model (and the data it learns from) is for."""
+
+    OCCLUSION = "occlusion"  # instance masks + platform label
+    DETECTOR = "detector"  # boxes + person / distractor class
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Annotation:
+    """One labelled object, in normalised image coordinates.
+
+    Parameters
+    ----------
+    class_id
+        Index into the set's ``class_names``.
+    polygons
+        Outline(s) of the object, each ``(N, 2)`` with ``N ≥ 3``, normalised
+        ``(x / W, y / H)``. Several polygons form one object (COCO allows that).
+    rle
+        A COCO run-length-encoded mask (``{"size": [h, w], "counts": …}``), instead
+        of polygons.
+    box
+        ``(x0, y0, x1, y1)`` normalised; derived from the outline when not given.
+    """
+
+    class_id: int
+    polygons: tuple[np.ndarray, ...] = ()
+    rle: Mapping[str, Any] | None = None
+    box: tuple[float, float, float, float] | None = None
+
+    @property
+    def has_mask(self) -> bool:
+        return bool(self.polygons) or self.rle is not None
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Sample:
+    """A loaded image with its objects in pixels.
+
+    Parameters
+    ----------
+    image_bgr
+        ``(H, W, 3)`` uint8.
+    class_ids
+        ``(n,)`` int64.
+    boxes_px
+        ``(n, 4)`` float64, continuous pixel coordinates ``x0, y0, x1, y1``.
+    masks
+        ``(n, H, W)`` bool instance masks, or ``None`` for box-only data.
+    meta
+        Frame metadata, when the dataset has it.
+    name
+        The image's file stem.
+    """
+
+    image_bgr: np.ndarray = field(repr=False)
+    class_ids: np.ndarray
+    boxes_px: np.ndarray
+    masks: np.ndarray | None = field(default=None, repr=False)
+    meta: FrameMetadata | None = None
+    name: str = ""
+
+
+def load_image_bgr(path: Path) -> np.ndarray:
+    """Read an image as ``(H, W, 3)`` uint8 BGR; grey and RGBA are converted."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise PerceptionError(f"{path}: cannot read the image (missing or not an image)")
+    return img
+
+
+def rasterise_polygons(polygons_px: Sequence[np.ndarray], height: int, width: int) -> np.ndarray:
+    """Fill polygons given in continuous pixel coordinates: a pixel is in when its centre is.
+
+    Exact centre sampling (even-odd rule per polygon, half-open spans ``[x_in, x_out)``,
+    polygons of one object OR-ed together), so a ``W × H`` box covers exactly ``W·H``
+    pixels. OpenCV's ``fillPoly`` also fills pixels the outline merely touches on the
+    right and bottom, which would bias every mask by half a pixel.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(height, width)`` bool.
+    """
+    mask = np.zeros((height, width), bool)
+    for poly in polygons_px:
+        p = np.asarray(poly, np.float64).reshape(-1, 2)
+        if len(p) < 3:
+            continue
+        q = np.roll(p, -1, axis=0)
+        x0, y0, x1, y1 = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
+        r_lo = max(int(np.floor(p[:, 1].min() - 0.5)), 0)
+        r_hi = min(int(np.ceil(p[:, 1].max() - 0.5)) + 1, height)
+        if r_hi <= r_lo:
+            continue
+        yc = np.arange(r_lo, r_hi, dtype=np.float64)[:, None] + 0.5  # row centres (R, 1)
+        # An edge crosses a row centre when y0 <= yc < y1 or y1 <= yc < y0 (half-open).
+        crosses = ((y0 <= yc) & (yc < y1)) | ((y1 <= yc) & (yc < y0))
+        dy = np.where(y1 != y0, y1 - y0, 1.0)
+        xc = x0 + (yc - y0) * (x1 - x0) / dy
+        rows, edges = np.nonzero(crosses)
+        c_lo = max(int(np.floor(p[:, 0].min() - 0.5)), 0)
+        c_hi = min(int(np.ceil(p[:, 0].max() - 0.5)) + 1, width)
+        if c_hi <= c_lo or not len(rows):
+            continue
+        # Pixel c is right of a crossing at x when c + 0.5 >= x, i.e. c >= ceil(x - 0.5).
+        cols = np.clip(np.ceil(xc[rows, edges] - 0.5), c_lo, c_hi).astype(np.int64) - c_lo
+        counts = np.zeros((r_hi - r_lo, c_hi - c_lo + 1), np.int32)
+        np.add.at(counts, (rows, cols), 1)
+        inside = (np.cumsum(counts[:, :-1], axis=1) % 2).astype(bool)
+        mask[r_lo:r_hi, c_lo:c_hi] |= inside
+    return mask
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class LabelledImage:
+    """One image of a dataset with its annotations (not loaded yet)."""
+
+    image_path: Path
+    annotations: tuple[Annotation, ...]
+    meta_path: Path | None = None
+    meta: FrameMetadata | None = None  # when the metadata came inline (COCO image entry)
+
+    @property
+    def name(self) -> str:
+        return self.image_path.stem
+
+    def load(self, *, with_masks: bool = True) -> Sample:
+        """Read the image (and metadata) and convert annotations to pixels."""
+        from perception.data.coco import rle_decode
+        from perception.data.metadata import read_metadata
+
+        img = load_image_bgr(self.image_path)
+        h, w = img.shape[:2]
+        scale = np.array([w, h], np.float64)
+        ids, boxes, masks = [], [], []
+        for a in self.annotations:
+            mask = None
+            if with_masks and a.has_mask:
+                if a.rle is not None:
+                    mask = rle_decode(a.rle)
+                    if mask.shape != (h, w):
+                        raise PerceptionError(
+                            f"{self.image_path}: RLE mask is {mask.shape[1]}x{mask.shape[0]} "
+                            f"but the image is {w}x{h}"
+                        )
+                else:
+                    mask = rasterise_polygons([p * scale for p in a.polygons], h, w)
+            elif with_masks:
+                raise PerceptionError(
+                    f"{self.image_path}: an object of class {a.class_id} has only a box; "
+                    "instance masks are needed here (polygons or RLE)"
+                )
+            if a.box is not None:
+                box = np.array(a.box, np.float64) * np.tile(scale, 2)
+            elif a.polygons:
+                pts = np.concatenate(a.polygons) * scale
+                box = np.array([*pts.min(0), *pts.max(0)])
+            elif mask is not None and mask.any():
+                rows, cols = np.nonzero(mask)
+                box = np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], float)
+            else:
+                continue
+            box = np.clip(box, 0, np.tile(scale, 2))
+            if mask is not None and not mask.any():
+                continue  # a sliver that covers no pixel centre: nothing to learn or score
+            if box[2] - box[0] <= 0 or box[3] - box[1] <= 0:
+                continue
+            ids.append(a.class_id)
+            boxes.append(box)
+            if mask is not None:
+                masks.append(mask)
+        meta = self.meta
+        if meta is None and self.meta_path is not None:
+            meta = read_metadata(self.meta_path, image_size=(w, h))
+        return Sample(
+            image_bgr=img,
+            class_ids=np.array(ids, np.int64),
+            boxes_px=np.array(boxes, np.float64).reshape(-1, 4),
+            masks=np.array(masks, bool).reshape(-1, h, w) if with_masks else None,
+            meta=meta,
+            name=self.name,
+        )
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class LabelledSet:
+    """One split of a dataset.
+
+    Parameters
+    ----------
+    root
+        Dataset root (the YAML's ``path`` or the COCO file's folder).
+    split
+        ``"train"``, ``"val"`` or ``"test"``.
+    class_names
+        Class names in index order (for occlusion data: the platform labels in
+        :data:`coglance.labels.PLATFORM_LABELS` order after mapping).
+    images
+        The images in a stable (sorted) order.
+    source
+        ``"yolo"`` or ``"coco"`` and the file it came from, for messages.
+    """
+
+    root: Path
+    split: str
+    class_names: tuple[str, ...]
+    images: tuple[LabelledImage, ...]
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def class_counts(self) -> dict[str, int]:
+        counts = dict.fromkeys(self.class_names, 0)
+        for im in self.images:
+            for a in im.annotations:
+                counts[self.class_names[a.class_id]] += 1
+        return counts
