@@ -160,6 +160,13 @@ def decode_centrenet(
             probs=probs[keep],
         )
     protos = outputs["protos"][0]
+    if not len(rows):
+        return RawPredictions(
+            boxes=np.zeros((0, 4)),
+            scores=np.zeros(0),
+            probs=probs,
+            masks=np.zeros((0, letterbox.src_h, letterbox.src_w), bool),
+        )
     m, hp, wp = protos.shape
     coef = outputs["coef"][0][:, rows, cols].T  # (n, M)
     logits = (coef @ protos.reshape(m, -1)).reshape(-1, hp, wp)

@@ -85,8 +85,7 @@ class _Store:
     gt_match_label: list[int] = field(default_factory=list)  # predicted label of match
     images: int = 0
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        k = len(self.probs[0]) if self.probs else 0
+    def arrays(self, k: int) -> dict[str, np.ndarray]:
         return {
             "score": np.array(self.score, np.float64),
             "pred_label": np.array(self.pred_label, np.int64),
@@ -251,7 +250,7 @@ class _Evaluator:
 
     def best_threshold(self, key: str = "joint_f1") -> tuple[float, float]:
         """The grid threshold maximising ``key`` (ties: the lowest), and that value."""
-        a = self._s.arrays()
+        a = self._s.arrays(len(self.class_names))
         best_t, best_v = float(THRESHOLD_GRID[0]), -1.0
         for t in THRESHOLD_GRID:
             v = self._summary(self._counts(a, float(t)))[key] or 0.0
@@ -261,7 +260,7 @@ class _Evaluator:
 
     def score_units(self, threshold: float) -> dict[str, np.ndarray]:
         """Arrays for the calibration ``.npz`` (see the module docstring)."""
-        a = self._s.arrays()
+        a = self._s.arrays(len(self.class_names))
         sel = (a["score"] >= threshold) & (a["best_iou"] >= UNIT_MIN_IOU)
         label = np.where(a["matched"], a["match_label"], a["best_label"])[sel]
         correct = (a["matched"] & (a["pred_label"] == a["match_label"]))[sel]
@@ -278,7 +277,7 @@ class _Evaluator:
         }
 
     def _excluded(self, threshold: float) -> int:
-        a = self._s.arrays()
+        a = self._s.arrays(len(self.class_names))
         return int(((a["score"] >= threshold) & (a["best_iou"] < UNIT_MIN_IOU)).sum())
 
 
@@ -291,7 +290,7 @@ class OcclusionEvaluator(_Evaluator):
         return mask_iou(pred.masks, gt_masks)
 
     def report(self, threshold: float) -> dict[str, Any]:
-        a = self._s.arrays()
+        a = self._s.arrays(len(self.class_names))
         summary = self._summary(self._counts(a, threshold))
         summary["allocation_accuracy"] = summary.pop("label_accuracy")
         per_class = {}
@@ -325,7 +324,7 @@ class DetectionEvaluator(_Evaluator):
         return box_iou(pred.boxes, gt_boxes)
 
     def report(self, threshold: float) -> dict[str, Any]:
-        a = self._s.arrays()
+        a = self._s.arrays(len(self.class_names))
         summary = self._summary(self._counts(a, threshold))
         summary["accuracy"] = summary.pop("label_accuracy")
         per_class = {}

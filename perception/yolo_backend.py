@@ -50,9 +50,9 @@ class UltralyticsInfo:
     num_masks: int
 
 
-def _parse_names(text: str | None, nc: int) -> tuple[str, ...]:
+def _parse_names(text: str | None, nc: int | None) -> tuple[str, ...]:
     if not text:
-        return tuple(f"class{i}" for i in range(nc))
+        return tuple(f"class{i}" for i in range(nc or 0))
     try:
         value = ast.literal_eval(text)  # a literal only: no code is evaluated
     except (ValueError, SyntaxError) as exc:
@@ -67,7 +67,7 @@ def _parse_names(text: str | None, nc: int) -> tuple[str, ...]:
         raise PerceptionError(
             f"Ultralytics metadata 'names' must be a dict or list, got {text[:80]!r}"
         )
-    if len(names) != nc:
+    if nc is not None and len(names) != nc:
         raise PerceptionError(f"metadata names {len(names)} classes but the head has {nc}")
     return names
 
@@ -108,6 +108,13 @@ def read_ultralytics_info(
         nm = 0
         task = Task.DETECTOR
     nc = int(o0[1]) - 4 - nm
+    declared_names = _parse_names(meta.get("names"), None) if meta.get("names") else None
+    if o0[2] == 6 + nm and (declared_names is None or len(declared_names) != nc):
+        raise PerceptionError(
+            f"output0 has shape {o0}: the end-to-end layout (1, N, 6) with NMS inside the "
+            "model; export the raw head instead (Ultralytics: nms=False, end2end=False), "
+            "expected (1, 4+nc[+nm], N)"
+        )
     if nc < 1:
         raise PerceptionError(
             f"output0 has {o0[1]} rows: too few for 4 box rows, classes and {nm} masks"
@@ -232,6 +239,9 @@ class UltralyticsBackend:
             return RawPredictions(boxes=boxes, scores=scores, probs=probs)
         protos = np.asarray(outs[1])[0]
         nm, ph, pw = protos.shape
+        if not len(keep):
+            masks0 = np.zeros((0, lb.src_h, lb.src_w), bool)
+            return RawPredictions(boxes=boxes, scores=scores, probs=probs, masks=masks0)
         coef = pred[keep, 4 + nc : 4 + nc + nm]
         logits = (coef @ protos.reshape(nm, -1)).reshape(-1, ph, pw)
         stride = h / ph

@@ -108,7 +108,7 @@ def detector_scene(rng: np.random.Generator, w: int, h: int) -> tuple[np.ndarray
     while len(objs) < want and tries < 60:
         tries += 1
         cls = int(rng.integers(0, 3))
-        s = rng.uniform(0.10, 0.18) * h
+        s = rng.uniform(0.16, 0.26) * h
         if cls == 0:
             rx, ry = s * 0.45, s
         elif cls == 1:
