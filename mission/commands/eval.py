@@ -82,6 +82,9 @@ def _text(r: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from mission.commands.train import passive_openmp
+
+    passive_openmp()
     from perception.predictors import load_model, parse_class_map
     from perception.scoring import score_model, write_scores_npz
 

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
-__all__ = ["register"]
+__all__ = ["passive_openmp", "register"]
 
 
 def _imgsz(text: str) -> tuple[int, int]:
@@ -51,7 +52,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
+def passive_openmp() -> None:
+    """Make idle OpenMP threads sleep instead of spin (set before torch loads).
+
+    With spinning threads, PyTorch on a 2-core machine that other processes also use
+    ran 5-7x slower with 2 threads than with 1; passive waiting removes that penalty
+    and costs nothing measurable on an idle machine. A value the user set wins.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
 def run(args: argparse.Namespace) -> int:
+    passive_openmp()
     from coglance.errors import PerceptionError
     from perception.data.samples import Task
     from perception.training.trainer import TrainConfig, train

@@ -40,6 +40,7 @@ class AugmentConfig:
     brightness: float = 0.3
     contrast: float = 0.25
     noise_std_max: float = 6.0
+    noise_prob: float = 0.5
     blur_prob: float = 0.15
 
 
@@ -54,18 +55,28 @@ class Prepared:
 
 
 def _photometric(img: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV).astype(np.float32)
-    hsv[..., 0] = (hsv[..., 0] + rng.uniform(-cfg.hue_deg, cfg.hue_deg) / 2.0) % 180.0
-    hsv[..., 1] *= rng.uniform(1 - cfg.saturation, 1 + cfg.saturation)
-    hsv[..., 2] *= rng.uniform(1 - cfg.brightness, 1 + cfg.brightness)
-    np.clip(hsv, 0, [179, 255, 255], out=hsv)
-    out = cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2BGR).astype(np.float32)
+    # Lookup tables on uint8 channels (as Ultralytics does): a few OpenCV calls per image.
+    ramp = np.arange(256, dtype=np.float32)
+    dh = rng.uniform(-cfg.hue_deg, cfg.hue_deg) / 2.0  # OpenCV hue is degrees / 2
+    fs = rng.uniform(1 - cfg.saturation, 1 + cfg.saturation)
+    fv = rng.uniform(1 - cfg.brightness, 1 + cfg.brightness)
+    h, s, v = cv2.split(cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
+    lut_h = np.mod(ramp + dh, 180.0).astype(np.uint8)
+    lut_s = np.clip(ramp * fs, 0, 255).astype(np.uint8)
+    lut_v = np.clip(ramp * fv, 0, 255).astype(np.uint8)
+    hsv = cv2.merge([cv2.LUT(h, lut_h), cv2.LUT(s, lut_s), cv2.LUT(v, lut_v)])
+    out = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
     c = rng.uniform(1 - cfg.contrast, 1 + cfg.contrast)
-    out = (out - out.mean()) * c + out.mean()
+    mean = float(out.mean())
+    out = cv2.LUT(out, np.clip((ramp - mean) * c + mean, 0, 255).astype(np.uint8))
     sigma = rng.uniform(0.0, cfg.noise_std_max)
-    if sigma > 0:
-        out += rng.normal(0.0, sigma, out.shape).astype(np.float32)
-    out = np.clip(out, 0, 255).astype(np.uint8)
+    seed = int(rng.integers(2**31))  # drawn always, so later draws do not depend on sigma
+    if sigma > 0.5 and rng.random() < cfg.noise_prob:
+        # OpenCV's Gaussian generator is ~3× faster than numpy's; seeded from ours.
+        cv2.setRNGSeed(seed)
+        noise = np.empty(out.shape, np.int16)
+        cv2.randn(noise, 0.0, sigma)
+        out = np.clip(out.astype(np.int16) + noise, 0, 255).astype(np.uint8)
     if rng.random() < cfg.blur_prob:
         out = cv2.GaussianBlur(out, (3, 3), 0)
     return out
@@ -125,12 +136,12 @@ def prepare_sample(
     keep, boxes, masks = [], [], []
     if sample.masks is not None:
         for i, mk in enumerate(sample.masks):
-            w = cv2.warpAffine(mk.astype(np.uint8), m, (in_w, in_h), flags=cv2.INTER_NEAREST)
-            area = int(w.sum())
-            if area == 0 or area < _MIN_KEPT_FRACTION * det * float(mk.sum()):
+            w = cv2.warpAffine(mk.view(np.uint8), m, (in_w, in_h), flags=cv2.INTER_NEAREST)
+            area = cv2.countNonZero(w)
+            if area == 0 or area < _MIN_KEPT_FRACTION * det * cv2.countNonZero(mk.view(np.uint8)):
                 continue
-            rows, cols = np.nonzero(w)
-            box = np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], float)
+            x, y, bw, bh = cv2.boundingRect(w)
+            box = np.array([x, y, x + bw, y + bh], float)
             keep.append(i)
             boxes.append(box)
             masks.append(w.astype(bool))
