@@ -199,18 +199,17 @@ def decode_centrenet(
     )
 
 
+def _pixel_box(b: np.ndarray) -> PixelBox:
+    return PixelBox(x0_px=b[0], y0_px=b[1], x1_px=b[2], y1_px=b[3])
+
+
 def to_occlusions(raw: RawPredictions) -> list[OcclusionPrediction]:
     """Public occlusion predictions (no footprints yet: see :mod:`perception.georef`)."""
     assert raw.masks is not None
     return [
         OcclusionPrediction(
             mask=raw.masks[i],
-            box=PixelBox(
-                x0_px=raw.boxes[i, 0],
-                y0_px=raw.boxes[i, 1],
-                x1_px=raw.boxes[i, 2],
-                y1_px=raw.boxes[i, 3],
-            ),
+            box=_pixel_box(raw.boxes[i]),
             probs=raw.probs[i],
             confidence=float(np.clip(raw.scores[i], 0.0, 1.0)),
         )
@@ -223,12 +222,7 @@ def to_detections(raw: RawPredictions, class_names: Sequence[str]) -> list[Detec
     names = tuple(class_names)
     return [
         Detection(
-            box=PixelBox(
-                x0_px=raw.boxes[i, 0],
-                y0_px=raw.boxes[i, 1],
-                x1_px=raw.boxes[i, 2],
-                y1_px=raw.boxes[i, 3],
-            ),
+            box=_pixel_box(raw.boxes[i]),
             probs=raw.probs[i],
             class_names=names,
             confidence=float(np.clip(raw.scores[i], 0.0, 1.0)),

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from perception.data.samples import Sample, Task
 from perception.decode import RawPredictions, box_iou, mask_iou
 from perception.types import View
 
@@ -45,6 +46,7 @@ __all__ = [
     "UNIT_MIN_IOU",
     "DetectionEvaluator",
     "OcclusionEvaluator",
+    "make_evaluator",
 ]
 
 #: Below this IoU with every truth, a prediction has no true label (not a score unit).
@@ -190,6 +192,17 @@ class _Evaluator:
         s.gt_view.extend([vname] * len(gt))
         s.gt_match_score.extend(float(v) for v in gt_score)
         s.gt_match_label.extend(int(v) for v in gt_plabel)
+
+    def add_sample(self, pred: RawPredictions, sample: Sample) -> None:
+        """Record one image given as a loaded dataset :class:`Sample`."""
+        self.add(
+            pred,
+            gt_class_ids=sample.class_ids,
+            gt_boxes=sample.boxes_px,
+            gt_masks=sample.masks,
+            view=sample.meta.view if sample.meta else None,
+            image=sample.name,
+        )
 
     @property
     def num_images(self) -> int:
@@ -357,3 +370,11 @@ class DetectionEvaluator(_Evaluator):
             "by_view": by_view,
             "score_units_excluded_no_overlap": self._excluded(threshold),
         }
+
+
+def make_evaluator(
+    task: Task, class_names: Sequence[str], *, iou_threshold: float = 0.5
+) -> OcclusionEvaluator | DetectionEvaluator:
+    """The evaluator for a task."""
+    cls = OcclusionEvaluator if task is Task.OCCLUSION else DetectionEvaluator
+    return cls(class_names, iou_threshold=iou_threshold)

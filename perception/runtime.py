@@ -20,9 +20,10 @@ each detection its ENU ground point; a prediction that lies above the horizon ke
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -219,20 +220,13 @@ class OcclusionSegmenter(_Runner):
     def predict(self, frame: Frame, *, ground_up_m: float = 0.0) -> list[OcclusionPrediction]:
         """Occlusions in ``frame``; footprints filled when the frame has a camera."""
         preds = to_occlusions(self.predict_raw(frame.image_bgr))
-        if frame.pose is None or frame.intrinsics is None:
-            return preds
-        cam = Camera.of(frame)
-        out = []
-        from dataclasses import replace
-
-        for p in preds:
-            try:
-                fp = mask_to_footprint(p.mask, cam, ground_up_m=ground_up_m)
-            except CoGlanceError as exc:
-                log.debug("occlusion without footprint: %s", exc)
-                fp = None
-            out.append(replace(p, footprint_enu=fp))
-        return out
+        return _georeferenced(
+            preds,
+            frame,
+            lambda p, cam: replace(
+                p, footprint_enu=mask_to_footprint(p.mask, cam, ground_up_m=ground_up_m)
+            ),
+        )
 
 
 class PersonDetector(_Runner):
@@ -247,19 +241,29 @@ class PersonDetector(_Runner):
     def predict(self, frame: Frame, *, ground_up_m: float = 0.0) -> list[Detection]:
         """Detections in ``frame``; ground points filled when the frame has a camera."""
         dets = to_detections(self.predict_raw(frame.image_bgr), self.class_names)
-        if frame.pose is None or frame.intrinsics is None:
-            return dets
-        cam = Camera.of(frame)
-        out = []
-        from dataclasses import replace
+        return _georeferenced(
+            dets,
+            frame,
+            lambda d, cam: replace(
+                d, ground_point_enu=box_to_ground_point(d.box, cam, ground_up_m=ground_up_m)
+            ),
+        )
 
-        for d in dets:
-            try:
-                pt: tuple[float, float] | None = box_to_ground_point(
-                    d.box, cam, ground_up_m=ground_up_m
-                )
-            except CoGlanceError as exc:
-                log.debug("detection without ground point: %s", exc)
-                pt = None
-            out.append(replace(d, ground_point_enu=pt))
-        return out
+
+_P = TypeVar("_P")
+
+
+def _georeferenced(items: list[_P], frame: Frame, locate: Callable[[_P, Camera], _P]) -> list[_P]:
+    """Each item located on the ground when the frame has a camera; an item whose pixels
+    lie above the horizon stays as it is (its ENU field ``None``)."""
+    if frame.pose is None or frame.intrinsics is None:
+        return items
+    cam = Camera.of(frame)
+    out = []
+    for item in items:
+        try:
+            out.append(locate(item, cam))
+        except CoGlanceError as exc:
+            log.debug("not georeferenced: %s", exc)
+            out.append(item)
+    return out

@@ -12,7 +12,7 @@ from tqdm import tqdm
 from coglance.errors import PerceptionError
 from perception.data.discover import open_dataset
 from perception.data.samples import Task
-from perception.evaluation import DetectionEvaluator, OcclusionEvaluator
+from perception.evaluation import DetectionEvaluator, OcclusionEvaluator, make_evaluator
 from perception.predictors import LoadedModel
 
 __all__ = ["Scored", "score_model", "write_scores_npz"]
@@ -54,23 +54,12 @@ def score_model(
             f"the model's classes {list(model.class_names)} differ from the dataset's "
             f"{list(dataset.class_names)}"
         )
-    ev: OcclusionEvaluator | DetectionEvaluator = (
-        OcclusionEvaluator(model.class_names, iou_threshold=iou_threshold)
-        if model.task is Task.OCCLUSION
-        else DetectionEvaluator(model.class_names, iou_threshold=iou_threshold)
-    )
+    ev = make_evaluator(model.task, model.class_names, iou_threshold=iou_threshold)
     with_masks = model.task is Task.OCCLUSION
     for item in tqdm(dataset.images, disable=not progress, unit="img", desc=f"eval {split}"):
         s = item.load(with_masks=with_masks)
         raw = model.predict_raw(s.image_bgr, threshold=min(_FLOOR, threshold))
-        ev.add(
-            raw,
-            gt_class_ids=s.class_ids,
-            gt_boxes=s.boxes_px,
-            gt_masks=s.masks,
-            view=s.meta.view if s.meta else None,
-            image=s.name,
-        )
+        ev.add_sample(raw, s)
     report = ev.report(threshold)
     best_t, best_v = ev.best_threshold("joint_f1")
     report.update(

@@ -39,7 +39,7 @@ from coglance.errors import PerceptionError
 from perception.data.discover import open_dataset
 from perception.data.samples import LabelledSet, Task
 from perception.decode import decode_centrenet
-from perception.evaluation import DetectionEvaluator, OcclusionEvaluator
+from perception.evaluation import DetectionEvaluator, OcclusionEvaluator, make_evaluator
 from perception.letterbox import Letterbox
 from perception.model_card import ModelCard
 from perception.models.centernet import Architecture, CentreNet, build_model
@@ -238,11 +238,7 @@ def _validate(
     net: CentreNet, card: ModelCard, data: LabelledSet, batcher: _Batcher, device: torch.device
 ) -> tuple[dict[str, float], OcclusionEvaluator | DetectionEvaluator]:
     net.eval()
-    ev: OcclusionEvaluator | DetectionEvaluator = (
-        OcclusionEvaluator(card.class_names)
-        if card.task is Task.OCCLUSION
-        else DetectionEvaluator(card.class_names)
-    )
+    ev = make_evaluator(card.task, card.class_names)
     sums: dict[str, float] = {}
     n = 0
     bs = batcher.cfg.batch
@@ -276,14 +272,7 @@ def _validate(
                     proto_stride=card.proto_stride,
                     threshold=_VAL_FLOOR,
                 )
-                ev.add(
-                    raw,
-                    gt_class_ids=s.class_ids,
-                    gt_boxes=s.boxes_px,
-                    gt_masks=s.masks,
-                    view=s.meta.view if s.meta else None,
-                    image=s.name,
-                )
+                ev.add_sample(raw, s)
     w = LossWeights()
     losses = {k: v / max(n, 1) for k, v in sums.items()}
     losses["loss"] = sum(getattr(w, k) * v for k, v in losses.items())

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,64 +69,83 @@ def _boxes_clear(box, boxes, gap: float) -> bool:
     return True
 
 
-def occlusion_scene(rng: np.random.Generator, w: int, h: int) -> tuple[np.ndarray, list[Obj]]:
-    img = _background(rng, w, h)
+Box = tuple[float, float, float, float]
+
+
+def _place(
+    rng: np.random.Generator,
+    w: int,
+    h: int,
+    want: int,
+    gap: float,
+    pick: Callable[[], tuple[int, int, float, float]],
+    neighbour: Callable[[Obj, Box, list[Box]], tuple[Obj, Box] | None] | None = None,
+) -> list[Obj]:
+    """Rejection-sample up to ``want`` objects whose boxes keep ``gap`` px apart.
+
+    ``pick()`` gives ``(class, shape, rx, ry)``; ``neighbour`` may add an object that
+    touches the one just placed (exempt from the gap with it).
+    """
     objs: list[Obj] = []
-    boxes: list[tuple[float, float, float, float]] = []
-    want = int(rng.integers(2, 5))
-    tries = 0
-    while len(objs) < want and tries < 60:
-        tries += 1
-        cls = int(rng.integers(0, 3))
-        rx = rng.uniform(0.09, 0.18) * w
-        ry = rng.uniform(0.12, 0.25) * h
+    boxes: list[Box] = []
+    for _ in range(60):
+        if len(objs) >= want:
+            break
+        cls, shape, rx, ry = pick()
         cx = rng.uniform(rx + 1, w - rx - 1)
         cy = rng.uniform(ry + 1, h - ry - 1)
         box = (cx - rx, cy - ry, cx + rx, cy + ry)
-        if not _boxes_clear(box, boxes, 3.0):
+        if not _boxes_clear(box, boxes, gap):
             continue
-        objs.append(Obj(cls, _shape(cls, cx, cy, rx, ry)))
+        objs.append(Obj(cls, _shape(shape, cx, cy, rx, ry)))
         boxes.append(box)
-        # Sometimes a second rectangle touching this one's right edge.
-        if cls == 1 and rng.random() < 0.5 and len(objs) < want:
-            rx2 = rng.uniform(0.07, 0.12) * w
-            box2 = (box[2], cy - ry * 0.8, box[2] + 2 * rx2, cy + ry * 0.8)
-            if box2[2] < w - 1 and _boxes_clear(box2, boxes[:-1], 3.0):
-                objs.append(Obj(1, _shape(1, box[2] + rx2, cy, rx2, ry * 0.8)))
-                boxes.append(box2)
+        extra = neighbour(objs[-1], box, boxes[:-1]) if neighbour and len(objs) < want else None
+        if extra is not None:
+            objs.append(extra[0])
+            boxes.append(extra[1])
+    return objs
+
+
+def _paint(rng: np.random.Generator, img: np.ndarray, objs: list[Obj]) -> np.ndarray:
+    h, w = img.shape[:2]
     for o in objs:
-        m = rasterise_polygons([o.polygon], h, w)
-        img[m] = _colour(rng, img)
-    return img, objs
+        img[rasterise_polygons([o.polygon], h, w)] = _colour(rng, img)
+    return img
+
+
+def occlusion_scene(rng: np.random.Generator, w: int, h: int) -> tuple[np.ndarray, list[Obj]]:
+    img = _background(rng, w, h)
+
+    def pick() -> tuple[int, int, float, float]:
+        cls = int(rng.integers(0, 3))
+        return cls, cls, rng.uniform(0.09, 0.18) * w, rng.uniform(0.12, 0.25) * h
+
+    def touching(o: Obj, box: Box, others: list[Box]) -> tuple[Obj, Box] | None:
+        # Sometimes a second rectangle against this rectangle's right edge.
+        if o.cls != 1 or rng.random() >= 0.5:
+            return None
+        rx2 = rng.uniform(0.07, 0.12) * w
+        cy, ry = (box[1] + box[3]) / 2, (box[3] - box[1]) / 2 * 0.8
+        box2 = (box[2], cy - ry, box[2] + 2 * rx2, cy + ry)
+        if box2[2] >= w - 1 or not _boxes_clear(box2, others, 3.0):
+            return None
+        return Obj(1, _shape(1, box[2] + rx2, cy, rx2, ry)), box2
+
+    objs = _place(rng, w, h, int(rng.integers(2, 5)), 3.0, pick, touching)
+    return _paint(rng, img, objs), objs
 
 
 def detector_scene(rng: np.random.Generator, w: int, h: int) -> tuple[np.ndarray, list[Obj]]:
     img = _background(rng, w, h)
-    objs: list[Obj] = []
-    boxes: list[tuple[float, float, float, float]] = []
-    want = int(rng.integers(2, 6))
-    tries = 0
-    while len(objs) < want and tries < 60:
-        tries += 1
+    aspect = {0: (0.45, 1.0), 1: (0.3, 1.1), 2: (0.7, 0.7)}  # person, post, crate
+
+    def pick() -> tuple[int, int, float, float]:
         cls = int(rng.integers(0, 3))
         s = rng.uniform(0.16, 0.26) * h
-        if cls == 0:
-            rx, ry = s * 0.45, s
-        elif cls == 1:
-            rx, ry = s * 0.3, s * 1.1
-        else:
-            rx, ry = s * 0.7, s * 0.7
-        cx = rng.uniform(rx + 1, w - rx - 1)
-        cy = rng.uniform(ry + 1, h - ry - 1)
-        box = (cx - rx, cy - ry, cx + rx, cy + ry)
-        if not _boxes_clear(box, boxes, 2.0):
-            continue
-        poly = _shape(0 if cls == 0 else 1, cx, cy, rx, ry)
-        objs.append(Obj(cls, poly))
-        boxes.append(box)
-        m = rasterise_polygons([poly], h, w)
-        img[m] = _colour(rng, img)
-    return img, objs
+        return cls, 0 if cls == 0 else 1, s * aspect[cls][0], s * aspect[cls][1]
+
+    objs = _place(rng, w, h, int(rng.integers(2, 6)), 2.0, pick)
+    return _paint(rng, img, objs), objs
 
 
 def _metadata(i: int, w: int, h: int) -> dict:
