@@ -14,6 +14,11 @@ give random detections: their decoding is pinned to a fixed number of instances 
 frame (``--instances``, at confidence 0) so the decode cost is that of a busy frame.
 
     python bench/perception.py [--frames 300] [--occlusion M.onnx] [--detector M.onnx]
+
+``--training`` instead measures the training cost: it draws 128 synthetic 320×240
+frames (the tests' generator), trains each model for 2 epochs with 1 and 2 torch threads
+(``OMP_WAIT_POLICY=PASSIVE``) and prints milliseconds per training frame in the second
+epoch, with the implied time for 3000 frames × 12 epochs.
 """
 
 from __future__ import annotations
@@ -135,6 +140,57 @@ def _export_random(tmp: Path) -> tuple[Path, Path]:
     return paths[0], paths[1]
 
 
+def train_worker(args: argparse.Namespace) -> None:
+    from perception.data.samples import Task
+    from perception.training.trainer import TrainConfig, train
+
+    out = Path(args.data).parent / f"run_{args.task}_{args.threads}"
+    cfg = TrainConfig(
+        task=Task(args.task),
+        data=Path(args.data),
+        out=out,
+        epochs=2,
+        batch=16,
+        imgsz=(320, 240),
+        threads=args.threads,
+    )
+    hist = train(cfg, progress=False).history
+    print(json.dumps({"ms_per_frame": 1000 * hist[-1]["train_time_s"] / args.n_train}))
+
+
+def training_table(args: argparse.Namespace) -> None:
+    import os
+
+    from tests.perception.synthetic import write_dataset
+
+    n = 128
+    print(f"training cost: nano, 320x240, batch 16, {n} synthetic frames, 2nd epoch timed")
+    print(f"{'model':>10} {'threads':>7} {'ms/frame':>9} {'3000 frames x 12 epochs':>24}")
+    with tempfile.TemporaryDirectory() as tmpdir:
+        for task in ("occlusion", "detector"):
+            data = write_dataset(
+                Path(tmpdir) / task, task=task, splits={"train": n, "val": 16}, size=(320, 240)
+            )
+            for threads in (1, 2):
+                cmd = [
+                    sys.executable,
+                    __file__,
+                    "--train-worker",
+                    "--task",
+                    task,
+                    "--data",
+                    str(data),
+                    "--threads",
+                    str(threads),
+                    "--n-train",
+                    str(n),
+                ]
+                env = {**os.environ, "OMP_WAIT_POLICY": "PASSIVE"}
+                out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+                ms = json.loads(out.stdout.strip().splitlines()[-1])["ms_per_frame"]
+                print(f"{task:>10} {threads:>7} {ms:>9.1f} {ms * 3000 * 12 / 60000:>20.0f} min")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -147,12 +203,23 @@ def main() -> None:
         "--instances", type=int, default=8, help="decoded per model per frame (random weights)"
     )
     ap.add_argument("--spin", action="store_true", help="let onnxruntime threads busy-wait")
+    ap.add_argument("--training", action="store_true", help="measure training cost instead")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--train-worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--task", help=argparse.SUPPRESS)
+    ap.add_argument("--data", help=argparse.SUPPRESS)
+    ap.add_argument("--n-train", type=int, default=128, help=argparse.SUPPRESS)
     ap.add_argument("--random", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         worker(args)
+        return
+    if args.train_worker:
+        train_worker(args)
+        return
+    if args.training:
+        training_table(args)
         return
     with tempfile.TemporaryDirectory() as tmpdir:
         random = False

@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("task", choices=["occlusion", "detector"])
     p.add_argument("--data", type=Path, help="dataset folder or file (not needed with --resume)")
     p.add_argument("--out", type=Path, required=True, metavar="RUN_DIR")
-    p.add_argument("--epochs", type=int, default=None, help="number of epochs (default 30)")
+    p.add_argument("--epochs", type=int, default=None, help="number of epochs (default 12)")
     p.add_argument("--batch", type=int, default=16)
     p.add_argument(
         "--imgsz", type=_imgsz, default=(320, 240), help="frame size WxH (default 320x240)"
@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             task=task,
             data=args.data,
             out=args.out,
-            epochs=args.epochs or 30,
+            epochs=args.epochs or 12,
             batch=args.batch,
             imgsz=args.imgsz,
             seed=args.seed,

@@ -112,7 +112,7 @@ class TrainConfig:
     task: Task
     data: Path
     out: Path
-    epochs: int = 30
+    epochs: int = 12
     batch: int = 16
     imgsz: tuple[int, int] = (320, 240)
     seed: int = 0
