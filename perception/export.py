@@ -74,7 +74,7 @@ def export_onnx(
             torch.onnx.export(
                 head,
                 (inputs[0],),
-                buf,
+                buf,  # type: ignore[arg-type]  # the TorchScript exporter takes file objects
                 dynamo=False,
                 opset_version=OPSET,
                 input_names=["images"],

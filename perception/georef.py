@@ -79,10 +79,8 @@ class Camera:
         """The camera of a frame; :class:`PerceptionError` if the frame lacks geometry."""
         if frame.pose is None or frame.intrinsics is None:
             missing = "pose" if frame.pose is None else "intrinsics"
-            raise PerceptionError(
-                f"frame {frame.frame_id or ''} has no camera {missing}; it cannot be "
-                "georeferenced".replace("  ", " ")
-            )
+            which = f"frame {frame.frame_id}" if frame.frame_id else "the frame"
+            raise PerceptionError(f"{which} has no camera {missing}; it cannot be georeferenced")
         return cls(intrinsics=frame.intrinsics, pose=frame.pose)
 
     # -- geometry -----------------------------------------------------------------

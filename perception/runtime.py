@@ -55,6 +55,11 @@ class Backend(Protocol):
     task: Task
     class_names: tuple[str, ...]
 
+    @property
+    def input_hw(self) -> tuple[int, int]:
+        """Network input ``(height, width)`` in pixels."""
+        ...
+
     def infer(
         self, image_bgr: np.ndarray, *, threshold: float, max_det: int = 100
     ) -> RawPredictions: ...

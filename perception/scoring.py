@@ -84,5 +84,5 @@ def write_scores_npz(scored: Scored, path: Path) -> int:
     units = scored.evaluator.score_units(scored.threshold)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, **units)
+    np.savez(path, **units)  # type: ignore[arg-type]
     return len(units["labels"])

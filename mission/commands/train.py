@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 __all__ = ["passive_openmp", "register"]
@@ -109,7 +110,17 @@ def run(args: argparse.Namespace) -> int:
             augment=not args.no_augment,
             threads=args.threads,
         )
-    result = train(cfg, resume=args.resume, progress=not args.no_progress)
+    try:
+        result = train(cfg, resume=args.resume, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        last = cfg.out / "last.pt"
+        if last.is_file():
+            print(
+                f"interrupted: {last} holds the last finished epoch; continue with "
+                f"'coglance train {task.value} --out {cfg.out} --resume'",
+                file=sys.stderr,
+            )
+        raise
     print(
         f"best epoch {result.best_epoch} (val joint F1 {result.best_fitness:.3f}): {result.best}\n"
         f"last: {result.last}\nmetrics: {cfg.out / 'metrics.csv'}, curves: {cfg.out / 'curves.png'}"

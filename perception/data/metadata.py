@@ -223,7 +223,7 @@ def _intrinsics(
     fy = _number(_find(scope, ("fy_px", "fy")))
     cx = _number(_find(scope, ("cx_px", "cx")))
     cy = _number(_find(scope, ("cy_px", "cy")))
-    if None in (fx, fy, cx, cy):
+    if fx is None or fy is None or cx is None or cy is None:
         k = _find(scope, ("k", "camera_matrix", "matrix"))
         flat = _flatten(k)
         if flat is None or len(flat) != 9:
@@ -238,7 +238,7 @@ def _intrinsics(
     try:
         return CameraIntrinsics(
             fx_px=fx, fy_px=fy, cx_px=cx, cy_px=cy, width_px=int(w), height_px=int(h)
-        )  # type: ignore[arg-type]
+        )
     except CoGlanceError:
         return None
 

@@ -111,6 +111,7 @@ class CentreNet(nn.Module):
         self.cls = nn.Conv2d(h, num_classes, 1)
         self.box_branch = DWSeparable(h, h)
         self.box = nn.Conv2d(h, 4, 1)
+        assert self.heat.bias is not None
         nn.init.constant_(self.heat.bias, _HEAT_BIAS)
         if task is Task.OCCLUSION:
             self.coef = nn.Conv2d(h, arch.protos, 1)

@@ -75,7 +75,7 @@ def _photometric(img: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) 
         # OpenCV's Gaussian generator is ~3× faster than numpy's; seeded from ours.
         cv2.setRNGSeed(seed)
         noise = np.empty(out.shape, np.int16)
-        cv2.randn(noise, 0.0, sigma)
+        cv2.randn(noise, 0.0, sigma)  # type: ignore[call-overload]
         out = np.clip(out.astype(np.int16) + noise, 0, 255).astype(np.uint8)
     if rng.random() < cfg.blur_prob:
         out = cv2.GaussianBlur(out, (3, 3), 0)

@@ -175,7 +175,8 @@ def _lr_at(cfg: TrainConfig, step: int, steps_per_epoch: int) -> float:
 
 
 def _param_groups(net: torch.nn.Module, wd: float) -> list[dict[str, Any]]:
-    decay, no_decay = [], []
+    decay: list[torch.nn.Parameter] = []
+    no_decay: list[torch.nn.Parameter] = []
     for p in net.parameters():
         (decay if p.ndim > 1 else no_decay).append(p)  # no decay on biases and norms
     return [{"params": decay, "weight_decay": wd}, {"params": no_decay, "weight_decay": 0.0}]

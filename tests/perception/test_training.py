@@ -112,3 +112,15 @@ def test_a_dataset_without_val_is_refused(tmp_path: Path) -> None:
     with pytest.raises(PerceptionError, match="no 'val' split"):
         train(cfg(data, tmp_path / "run"), progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_frames_without_objects_are_fine(tmp_path: Path) -> None:
+    data = write_dataset(tmp_path / "d", task="occlusion", splits={"train": 8, "val": 4}, seed=2)
+    for i, label in enumerate(sorted((data / "labels" / "train").glob("*.txt"))):
+        if i % 2 == 0:
+            label.write_text("")  # background-only frames
+    for label in (data / "labels" / "val").glob("*.txt"):
+        label.unlink()  # no label files at all
+    result = train(cfg(data, tmp_path / "run", epochs=1), progress=False)
+    assert result.history[0]["val_f1"] is None or result.history[0]["val_f1"] == 0.0
+    assert result.best.is_file()
