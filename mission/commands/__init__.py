@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from mission.commands import calibrate, ground_agent, sim, teach, validate
+from mission.commands import calibrate, export, ground_agent, sim, teach, train, validate
+from mission.commands import eval as eval_command
 
 __all__ = ["COMMANDS"]
 
 #: Registered in this order in ``coglance --help``.
-COMMANDS = (validate, calibrate, ground_agent, sim, teach)
+COMMANDS = (validate, calibrate, train, eval_command, export, teach, ground_agent, sim)
