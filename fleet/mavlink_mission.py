@@ -30,6 +30,7 @@ import enum
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from coglance.errors import GeofenceViolation, PlanningError
 from fleet.geo import Geofence, LocalFrame, bearing_deg
@@ -297,6 +298,27 @@ class MissionItem:
         object.__setattr__(self, "autocontinue", bool(self.autocontinue))
         if self.viewpoint_index is not None and self.viewpoint_index < 0:
             raise PlanningError(f"viewpoint_index must be >= 0, got {self.viewpoint_index}")
+
+    @classmethod
+    def from_wire(cls, msg: Any) -> MissionItem:
+        """An item from anything with ``MISSION_ITEM_INT``'s attribute names (a MAVSDK
+        ``mission_raw`` item, a pymavlink message, a simulated vehicle's stored item);
+        NaN params become ``None``. No provenance."""
+        return cls(
+            seq=int(msg.seq),
+            frame=int(msg.frame),
+            command=int(msg.command),
+            current=bool(getattr(msg, "current", 0)),
+            autocontinue=bool(msg.autocontinue),
+            param1=msg.param1,
+            param2=msg.param2,
+            param3=msg.param3,
+            param4=msg.param4,
+            x=int(msg.x),
+            y=int(msg.y),
+            z=msg.z,
+            mission_type=int(getattr(msg, "mission_type", 0)),
+        )
 
     # -- views ------------------------------------------------------------------------
     @property

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import argparse
 
+from mission.commands import sim_drone
+
 __all__ = ["SIM_COMMANDS", "register"]
 
 #: ``coglance sim`` subcommand modules (added as the simulators land).
-SIM_COMMANDS: tuple = ()
+SIM_COMMANDS: tuple = (sim_drone,)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -275,6 +275,31 @@ def _shifted(frame: Any, de_m: float) -> Any:
     return replace(frame, origin_lat_deg=float(lat), origin_lon_deg=float(lon))
 
 
+def test_hold_resume_return_and_land_commands_reach_the_vehicle() -> None:
+    async def body() -> None:
+        async with sim_link(speedup=30.0) as (v, link):
+            await link.upload_mission(sweep_mission())
+            await link.start_mission()
+            await until(lambda: v.state().current_seq >= 3, 20.0, "the sweep")
+            await link.hold()
+            assert v.state().mode is Px4Mode.AUTO_LOITER
+            held = v.state().current_seq
+            await link.resume()
+            assert v.state().mode is Px4Mode.AUTO_MISSION and v.state().current_seq >= held
+            await link.return_to_launch()
+            assert v.state().mode is Px4Mode.AUTO_RTL
+            await link.land()
+            assert v.state().mode is Px4Mode.AUTO_LAND
+            async for s in link.landed_states():
+                if s is LandedState.ON_GROUND:
+                    break
+            async for armed in link.armed():
+                if not armed:
+                    break
+
+    run(body())
+
+
 @pytest.mark.parametrize(
     ("bad", "result"),
     [
@@ -352,11 +377,7 @@ def test_uploads_succeed_through_a_lossy_relay_20_seeded_runs_of_20() -> None:
 
 
 def _as_item(w: Any) -> MissionItem:
-    return MissionItem(
-        seq=w.seq, frame=w.frame, command=w.command, autocontinue=bool(w.autocontinue),
-        param1=w.param1, param2=w.param2, param3=w.param3, param4=w.param4, x=w.x, y=w.y,
-        z=w.z,
-    )  # fmt: skip
+    return MissionItem.from_wire(w)
 
 
 def test_threads_end_with_the_link_and_the_vehicle() -> None:

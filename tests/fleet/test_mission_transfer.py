@@ -125,23 +125,7 @@ def waypoints(n: int, *, z: float = 10.0) -> tuple[MissionItem, ...]:
 
 
 def as_items(wire: list[WireItem]) -> list[MissionItem]:
-    return [
-        MissionItem(
-            seq=w.seq,
-            frame=w.frame,
-            command=w.command,
-            autocontinue=bool(w.autocontinue),
-            param1=w.param1,
-            param2=w.param2,
-            param3=w.param3,
-            param4=w.param4,
-            x=w.x,
-            y=w.y,
-            z=w.z,
-            mission_type=w.mission_type,
-        )
-        for w in wire
-    ]
+    return [MissionItem.from_wire(w) for w in wire]
 
 
 def test_clean_upload_moves_several_items_per_round_trip_and_reports_the_checksum() -> None:

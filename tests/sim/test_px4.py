@@ -22,6 +22,7 @@ from tests.sim.mav_client import MavClient, vehicle_and_client
 M = mavlink
 NAN = math.nan
 HOME = (47.397742, 8.545594)
+FAST_MC = {"MISSION_CURRENT": 4.0}  # where PX4's 1 Hz is not what is tested
 
 
 def wp(client: MavClient, seq: int, de: float = 0.0, dn: float = 0.0, **kw):  # type: ignore[no-untyped-def]
@@ -234,7 +235,7 @@ def test_a_fence_that_does_not_contain_home_is_dropped() -> None:
 
 
 def test_mission_flight_reports_reached_items_and_finishes_loitering() -> None:
-    with vehicle_and_client(speedup=30.0) as (v, c):
+    with vehicle_and_client(speedup=30.0, rates_hz=FAST_MC) as (v, c):
         c.wait("HOME_POSITION", since=0.0)
         items = [
             c.item(0, command=M.MAV_CMD_NAV_TAKEOFF, z=10.0),
@@ -264,7 +265,7 @@ def test_mission_flight_reports_reached_items_and_finishes_loitering() -> None:
 
 
 def test_kinematics_speed_limits_roi_yaw_and_the_time_scale() -> None:
-    with vehicle_and_client(speedup=10.0) as (v, c):
+    with vehicle_and_client(speedup=15.0, rates_hz=FAST_MC) as (v, c):
         c.wait("HOME_POSITION", since=0.0)
         roi = wp(c, 0, dn=30.0, z=0.0, command=M.MAV_CMD_DO_SET_ROI_LOCATION, param2=0.0)
         ack = c.upload([c.item(0, command=M.MAV_CMD_NAV_TAKEOFF, z=10.0),
@@ -276,11 +277,11 @@ def test_kinematics_speed_limits_roi_yaw_and_the_time_scale() -> None:
         assert c.command(M.MAV_CMD_MISSION_START, 0, 0) == 0
         t_wall, p0 = time.monotonic(), v.pose()
         samples = []
-        while time.monotonic() - t_wall < 2.5:
+        while time.monotonic() - t_wall < 1.6:
             samples.append(v.pose())
             time.sleep(0.05)
         sim_elapsed = samples[-1].time_s - p0.time_s
-        assert sim_elapsed == pytest.approx(10.0 * (time.monotonic() - t_wall), rel=0.2)
+        assert sim_elapsed == pytest.approx(15.0 * (time.monotonic() - t_wall), rel=0.2)
         assert max(math.hypot(s.ve_m_s, s.vn_m_s) for s in samples) <= 5.0 + 1e-6
         assert max(s.vu_m_s for s in samples) <= 3.0 + 1e-6
         at = [s for s in samples if math.hypot(s.e_m - 40.0, s.n_m) < 1.0]
@@ -292,7 +293,7 @@ def test_kinematics_speed_limits_roi_yaw_and_the_time_scale() -> None:
 
 
 def test_in_flight_upload_keeps_the_index_clamped_and_drops_the_roi() -> None:
-    with vehicle_and_client(speedup=10.0) as (v, c):
+    with vehicle_and_client(speedup=15.0, rates_hz=FAST_MC) as (v, c):
         c.wait("HOME_POSITION", since=0.0)
         first = [
             c.item(0, command=M.MAV_CMD_NAV_TAKEOFF, z=10.0),
