@@ -645,6 +645,9 @@ class MavsdkDroneLink:
         """Send one message through mavlink_direct (queued by MAVSDK, does not block)."""
         from mavsdk.plugins.mavlink_direct import MavlinkDirectError, MavlinkMessage
 
+        direct = self._direct
+        if direct is None:
+            return  # closing: a late callback has nothing to answer
         msg = MavlinkMessage(
             message_name=out.name,
             target_system_id=out.fields.get("target_system", 1),
@@ -652,7 +655,7 @@ class MavsdkDroneLink:
             fields_json=json.dumps(out.fields),
         )
         try:
-            self._direct._plugin.send_message(msg)
+            direct._plugin.send_message(msg)
         except MavlinkDirectError as exc:
             raise LinkError(f"{self.robot_id}: cannot send {out.name} ({exc.result.name})") from exc
 

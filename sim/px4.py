@@ -306,6 +306,7 @@ class SimulatedPX4:
         self._booted = False
         self._t0_wall = 0.0
         self._reached_repeats = 0
+        self._generation = 0
         self._text_id = 0
         self.received: dict[str, int] = {}
 
@@ -531,6 +532,8 @@ class SimulatedPX4:
 
     def _statustext(self, text: str, severity: int) -> None:
         self.statustexts.append((time.monotonic(), severity, text))
+        if len(self.statustexts) > 2000:
+            del self.statustexts[:1000]
         log.info("simulated PX4 says: %s", text)
         if not self._booted:
             return
@@ -623,6 +626,10 @@ class SimulatedPX4:
             self._send(c.extended_sys_state_encode(0, int(nav.landed_state)))
         elif name == "MISSION_CURRENT":
             self._send_mission_current()
+            if nav.mission_generation != self._generation:
+                # PX4 forgets the last reached item when a new mission comes in.
+                self._generation = nav.mission_generation
+                self._reached_repeats = 10
             if nav.seq_reached >= 0 and self._reached_repeats < 10 and nav.mission:
                 self._reached_repeats += 1
                 self._send(c.mission_item_reached_encode(nav.seq_reached))

@@ -151,6 +151,8 @@ class Navigator:
     roi: tuple[float, float, float] | None = None
     fence: Geofence | None = None
     fence_items: list[WireItem] = field(default_factory=list)
+    #: Incremented with every new mission list (the link stops repeating old reports).
+    mission_generation: int = 0
     # internal
     _hold: tuple[float, float, float] | None = None
     _reposition: tuple[float, float, float] | None = None
@@ -312,6 +314,7 @@ class Navigator:
         if mission_type == MISSION:
             flying = self.mode is Px4Mode.AUTO_MISSION and not self.landed
             self.mission = list(items)
+            self.mission_generation += 1
             self.finished = False
             self._item_started = False
             self._item_at_pos_since = None
