@@ -313,6 +313,20 @@ class SimulatedPX4:
     # ---------------------------------------------------------------------------------
     # lifecycle
 
+    @classmethod
+    def on_loopback(cls, **config: Any) -> tuple[SimulatedPX4, str]:
+        """Start a vehicle that sends to a free loopback port, as SITL sends to 14540.
+
+        ``config`` are :class:`VehicleConfig` fields (home, speed-up, params …).
+        Returns the started vehicle and the URL a client opens to hear it
+        (``udpin://127.0.0.1:<port>``); stop it with :meth:`stop`.
+        """
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = int(probe.getsockname()[1])
+        vehicle = cls(VehicleConfig(mavlink=f"udpout:127.0.0.1:{port}", **config)).start()
+        return vehicle, f"udpin://127.0.0.1:{port}"
+
     def start(self) -> SimulatedPX4:
         """Bind the socket and start the vehicle thread (idempotent)."""
         if self._thread is not None:

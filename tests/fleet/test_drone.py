@@ -72,13 +72,17 @@ def run(coro: Awaitable[T], timeout_s: float = 60.0) -> T:
 async def sim_link(
     *, options: LinkOptions | None = None, relay: LossyRelay | None = None, **config: Any
 ) -> AsyncIterator[tuple[SimulatedPX4, MavsdkDroneLink]]:
-    port = relay.client_addr[1] if relay else free_udp_port()
-    target = relay.vehicle_port if relay else port
     cfg = {"speedup": 25.0, "rates_hz": {"MISSION_CURRENT": 4.0}, **config}
-    vehicle = SimulatedPX4(VehicleConfig(mavlink=f"udpout:127.0.0.1:{target}", **cfg)).start()
+    if relay is None:
+        vehicle, url = SimulatedPX4.on_loopback(**cfg)
+    else:
+        url = f"udpin://127.0.0.1:{relay.client_addr[1]}"
+        vehicle = SimulatedPX4(
+            VehicleConfig(mavlink=f"udpout:127.0.0.1:{relay.vehicle_port}", **cfg)
+        ).start()
     link = MavsdkDroneLink("uav", frame=FRAME, options=options or LinkOptions(settle_s=0.3))
     try:
-        await link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10.0)
+        await link.connect(url, timeout_s=10.0)
         await link.wait_healthy(timeout_s=15.0)
         yield vehicle, link
     finally:
