@@ -1,0 +1,176 @@
+"""Viewpoints: aerial sweeps on the occlusion, ground viewpoints clear and in sight."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Point, box
+
+from coglance.errors import PlanningError
+from fleet.geo import Geofence, Obstacle, Obstacles, bearing_deg
+from fleet.routing import Site, SolveParams, solve
+from fleet.routing_costs import TravelModel
+from fleet.viewpoints import aerial_sweep, ground_viewpoint, sweep_radius_m
+from tests.fleet.routing_scenarios import (
+    drone,
+    open_field,
+    quadruped,
+    random_problem,
+    square,
+    walled_yard,
+)
+
+
+def sweep_at(site: Site, center, robot=None, footprint=None):
+    robot = robot or drone()
+    tm = TravelModel(site)
+    return aerial_sweep(
+        center,
+        footprint or square(*center),
+        robot,
+        fence=site.fence,
+        air=tm.planner(robot),
+    )
+
+
+def yaw_error_deg(vp, target) -> float:
+    return abs((vp.yaw_deg - bearing_deg(vp.en, target) + 180.0) % 360.0 - 180.0)
+
+
+def test_a_free_sweep_has_eight_points_on_the_circle_looking_at_the_centre() -> None:
+    s = sweep_at(open_field(), (50.0, 50.0))
+    assert len(s.viewpoints) == 8 and not s.dropped and not s.moved and s.cyclic
+    for vp in s.viewpoints:
+        assert math.dist(vp.en, (50, 50)) == pytest.approx(4.0)
+        assert vp.alt_m == 10.0 and vp.hold_s == 1.0
+        assert yaw_error_deg(vp, (50, 50)) < 1.0
+    assert s.bearings_deg == tuple(45.0 * k for k in range(8))
+    assert s.path_length_m == pytest.approx(7 * 2 * 4.0 * math.sin(math.pi / 8))
+
+
+def test_the_radius_comes_from_the_footprint_when_the_robot_has_none() -> None:
+    fp = box(40, 40, 46, 48)  # bounding radius 5
+    r = drone(sweep_radius_m=None, sweep_margin_m=3.0)
+    assert sweep_radius_m(fp, r) == pytest.approx(8.0)
+    s = sweep_at(open_field(), (43.0, 44.0), robot=r, footprint=fp)
+    assert all(math.dist(vp.en, (43, 44)) == pytest.approx(8.0) for vp in s.viewpoints)
+
+
+def test_points_outside_the_fence_move_inward_or_are_dropped_with_a_reason() -> None:
+    site = open_field()
+    moved = sweep_at(site, (3.0, 50.0))  # west points would be at x = -1
+    assert {m.bearing_deg for m in moved.moved} == {225.0, 270.0, 315.0}
+    assert len(moved.viewpoints) == 8
+    assert all(("outside the geofence" in m.reason) or ("margin" in m.reason) for m in moved.moved)
+    assert any("outside the geofence" in m.reason for m in moved.moved)
+    dropped = sweep_at(site, (1.5, 50.0))  # even half the radius is outside
+    assert 270.0 in {d.bearing_deg for d in dropped.dropped}
+    assert all(d.reason for d in dropped.dropped)
+    for s in (moved, dropped):
+        for vp in s.viewpoints:
+            assert site.fence.contains(vp.en, vp.alt_m)
+            assert yaw_error_deg(vp, s.center_en) < 1.0
+
+
+def test_a_sweep_with_fewer_than_five_points_is_degraded() -> None:
+    s = sweep_at(open_field(), (1.2, 1.2))
+    assert len(s.viewpoints) < 5 and s.degraded and s.usable
+
+
+def test_exclusion_zones_and_tall_obstacles_keep_sweep_points_out() -> None:
+    site = walled_yard()  # exclusion box x 40-50, y 10-25
+    s = sweep_at(site, (45.0, 29.0))  # the southern points fall in the zone
+    assert s.moved or s.dropped
+    for vp in s.viewpoints:
+        assert site.fence.contains(vp.en)
+    tall = Obstacle(obstacle_id="crane", polygon=box(52.5, 44, 58, 56), height_m=30.0)
+    low = Obstacle(obstacle_id="shed", polygon=box(40, 45, 47, 55), height_m=3.0)
+    site2 = Site(fence=open_field().fence, obstacles=Obstacles(items=(tall, low)))
+    s2 = sweep_at(site2, (50.0, 50.0))
+    assert {m.bearing_deg for m in s2.moved} | {d.bearing_deg for d in s2.dropped} >= {90.0}
+    assert all(not tall.polygon.buffer(1.0).contains(Point(vp.en)) for vp in s2.viewpoints)
+    assert any(low.polygon.contains(Point(vp.en)) for vp in s2.viewpoints)  # flies over it
+
+
+def test_a_sweep_above_the_fence_ceiling_is_refused() -> None:
+    with pytest.raises(PlanningError, match="sweep_alt_m 50"):
+        sweep_at(open_field(max_alt_m=40.0), (50.0, 50.0), robot=drone(sweep_alt_m=50.0))
+
+
+def test_the_sweep_starts_nearest_the_previous_stop_and_goes_round() -> None:
+    s = sweep_at(open_field(), (50.0, 50.0))
+    for prev in [(50.0, 80.0), (90.0, 50.0), (20.0, 20.0)]:
+        order = s.ordered_from(prev)
+        d = [math.dist(vp.en, prev) for vp in s.viewpoints]
+        assert order[0] == s.viewpoints[int(np.argmin(d))]
+        idx = [s.viewpoints.index(vp) for vp in order]
+        steps = {(b - a) % 8 for a, b in itertools.pairwise(idx)}
+        assert steps in ({1}, {7})  # one direction round the circle
+        assert sorted(idx) == list(range(8))
+
+
+def ground_view(site, footprint, start=(5.0, 20.0), robot=None):
+    robot = robot or quadruped()
+    tm = TravelModel(site)
+    c = footprint.centroid
+    return ground_viewpoint(
+        footprint,
+        (c.x, c.y),
+        robot,
+        ground=tm.planner(robot),
+        obstacles=site.obstacles,
+        start_en=start,
+    )
+
+
+def test_a_ground_viewpoint_keeps_the_standoff_faces_the_target_and_is_clear() -> None:
+    site = walled_yard()
+    fp = square(15.0, 20.0)
+    gv = ground_view(site, fp)
+    vp = gv.viewpoint
+    assert vp is not None and gv.reason is None
+    assert fp.distance(Point(vp.en)) == pytest.approx(2.0, rel=0.02)
+    assert yaw_error_deg(vp, (15.0, 20.0)) < 1.0 and vp.alt_m == 0.0
+    assert not site.obstacles.buffered(0.5).blocked_points([vp.en])[0]
+    assert site.fence.contains(vp.en) and gv.line_of_sight == 1.0
+    # with a clear view everywhere the shortest approach wins: the west side
+    assert vp.e_m < 15.0
+
+
+def test_the_ground_viewpoint_prefers_a_clear_line_of_sight_over_a_short_walk() -> None:
+    post = Obstacle(obstacle_id="post", polygon=box(12.2, 17.0, 12.5, 23.0), height_m=2.0)
+    site = Site(fence=walled_yard().fence, obstacles=Obstacles(items=(post,)))
+    fp = square(14.0, 20.0)  # x 13-15; the post hides it from the west
+    gv = ground_view(site, fp, start=(2.0, 20.0))
+    assert gv.viewpoint is not None
+    assert gv.line_of_sight == 1.0
+    assert gv.viewpoint.e_m > 12.5  # not behind the post, although the robot is west
+
+
+def test_no_ground_viewpoint_when_the_footprint_is_fenced_in() -> None:
+    pen = box(10, 10, 30, 30).difference(box(11, 11, 29, 29))
+    site = Site(
+        fence=Geofence(inclusion_polygons=(box(0, 0, 60, 40),)),
+        obstacles=Obstacles(items=(Obstacle(obstacle_id="pen", polygon=pen),)),
+    )
+    gv = ground_view(site, square(20.0, 20.0), start=(5.0, 5.0))
+    assert gv.viewpoint is None and "unreachable" in gv.reason
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_every_planned_viewpoint_is_inside_the_fence_and_clear_of_obstacles(seed) -> None:
+    site = walled_yard()
+    problem = random_problem(seed, 16, site=site)
+    plan = solve(problem, SolveParams(time_limit_s=None, solution_limit=100))
+    grown = site.obstacles.buffered(0.5).union()
+    for route, robot in zip(plan.routes, problem.robots, strict=True):
+        for stop in route.stops:
+            for vp in stop.viewpoints:
+                assert site.fence.contains(vp.en, vp.alt_m)
+                assert yaw_error_deg(vp, stop.target_en) < 1.0
+                if robot.kind.value == "ground":
+                    assert not shapely.intersects_xy(grown, *vp.en)
