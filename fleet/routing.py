@@ -655,7 +655,8 @@ def replan(
         Per robot: position, visited tasks, current task, budget spent. A robot
         without an entry has not moved and visited nothing.
     new_tasks
-        Tasks to add (their ids must be new).
+        Tasks to add. Their ids must be new, unless the same id is in ``removed``:
+        that replaces the task (e.g. a refined footprint) and recomputes its viewpoints.
     removed
         Task ids to take out (e.g. an occlusion found to be a false positive). A
         removed task is not kept as a first stop even if a robot is heading to it.
@@ -687,10 +688,17 @@ def replan(
     if bad:
         raise PlanningError(f"cannot remove unknown tasks {bad}")
     added = tuple(new_tasks)
-    clash = sorted({t.task_id for t in added} & known)
+    clash = sorted({t.task_id for t in added} & (known - removed_set))
     if clash:
-        raise PlanningError(f"new tasks reuse existing ids {clash}; task ids must be new")
+        raise PlanningError(
+            f"new tasks reuse existing ids {clash}; give new ids, or remove the old task "
+            "in the same call to replace it"
+        )
     gone = visited | removed_set
+    assert prob.travel is not None
+    for t in added:
+        if t.task_id in removed_set:  # replaced: its viewpoints must be recomputed
+            prob.travel.forget(t.task_id)
     tasks = tuple(t for t in prob.tasks if t.task_id not in gone) + added
     remaining = {t.task_id for t in tasks}
     committed: dict[str, str] = {}

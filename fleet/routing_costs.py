@@ -165,6 +165,11 @@ class TravelModel:
             self._visits[key] = v
         return v
 
+    def forget(self, task_id: str) -> None:
+        """Drop the memoised visits of a task (it is being replaced)."""
+        for key in [k for k in self._visits if k[0] == task_id]:
+            del self._visits[key]
+
     def _make_visit(self, task: Task, robot: Robot, approach_from: Sequence[float]) -> Visit:
         planner = self.planner(robot)
         if robot.kind is RobotKind.AERIAL:

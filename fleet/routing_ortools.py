@@ -27,7 +27,7 @@ from coglance.errors import PlanningError
 from fleet.routing_costs import Matrices
 from fleet.routing_params import SolveParams
 
-__all__ = ["solve_ortools"]
+__all__ = ["build_model", "solve_ortools"]
 
 # Capacity of a dimension without a budget: larger than any route, far below overflow.
 _UNBOUNDED = 10**15
@@ -60,6 +60,44 @@ def _params(p: SolveParams) -> object:
     return sp
 
 
+def build_model(
+    m: Matrices, *, python_callbacks: bool = False
+) -> tuple[pywrapcp.RoutingIndexManager, pywrapcp.RoutingModel]:
+    """The RoutingModel of ``m``: per-robot costs, disjunctions, allowed robots, dimensions.
+
+    ``python_callbacks`` registers the arc costs as Python transit callbacks instead of
+    matrices (same model, slower search); it exists to measure that difference
+    (``bench/routing.py --only ortools``).
+    """
+    R, N = m.n_robots, m.n_tasks
+    manager = pywrapcp.RoutingIndexManager(
+        2 * R + N, R, [m.start(r) for r in range(R)], [m.end(r) for r in range(R)]
+    )
+    routing = pywrapcp.RoutingModel(manager)
+    for r in range(R):
+        rows = m.cost[r].tolist()
+        if python_callbacks:
+            ev = routing.RegisterTransitCallback(
+                lambda i, j, rows=rows: rows[manager.IndexToNode(i)][manager.IndexToNode(j)]
+            )
+        else:
+            ev = routing.RegisterTransitMatrix(rows)
+        routing.SetArcCostEvaluatorOfVehicle(ev, r)
+    for i in range(N):
+        index = manager.NodeToIndex(m.node(i))
+        routing.AddDisjunction([index], int(m.penalty[i]))
+        allowed = [int(r) for r in np.flatnonzero(m.allowed[i])]
+        if len(allowed) < R:
+            routing.VehicleVar(index).SetValues([-1, *allowed])
+    if m.needs_time:
+        time_dim = _dimension(routing, m.time, m.budget_time, "time")
+        if m.makespan_coef > 0:
+            time_dim.SetGlobalSpanCostCoefficient(int(m.makespan_coef))
+    if m.needs_dist:
+        _dimension(routing, m.dist, m.budget_dist, "dist")
+    return manager, routing
+
+
 def solve_ortools(
     m: Matrices, params: SolveParams, initial: Sequence[Sequence[int]] | None = None
 ) -> list[list[int]]:
@@ -80,26 +118,7 @@ def solve_ortools(
         If OR-Tools finds no solution at all (it always can: every task may be dropped).
     """
     R, N = m.n_robots, m.n_tasks
-    size = 2 * R + N
-    manager = pywrapcp.RoutingIndexManager(
-        size, R, [m.start(r) for r in range(R)], [m.end(r) for r in range(R)]
-    )
-    routing = pywrapcp.RoutingModel(manager)
-    for r in range(R):
-        ev = routing.RegisterTransitMatrix(m.cost[r].tolist())
-        routing.SetArcCostEvaluatorOfVehicle(ev, r)
-    for i in range(N):
-        index = manager.NodeToIndex(m.node(i))
-        routing.AddDisjunction([index], int(m.penalty[i]))
-        allowed = [int(r) for r in np.flatnonzero(m.allowed[i])]
-        if len(allowed) < R:
-            routing.VehicleVar(index).SetValues([-1, *allowed])
-    if m.needs_time:
-        time_dim = _dimension(routing, m.time, m.budget_time, "time")
-        if m.makespan_coef > 0:
-            time_dim.SetGlobalSpanCostCoefficient(int(m.makespan_coef))
-    if m.needs_dist:
-        _dimension(routing, m.dist, m.budget_dist, "dist")
+    manager, routing = build_model(m)
     sp = _params(params)
     routing.solver().ReSeed(int(params.seed))
     solution = None

@@ -58,7 +58,8 @@ class SolveParams:
     solver
         The backend.
     seed
-        Seeds the search (OR-Tools' solver RNG, PyVRP's generator).
+        Seeds the search: PyVRP's generator; OR-Tools' solver RNG (``ReSeed``), which
+        its default operators do not draw on, so OR-Tools plans do not vary with it.
     time_limit_s
         Wall-clock limit of the search, seconds; ``None``: none.
     solution_limit

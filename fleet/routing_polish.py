@@ -3,9 +3,9 @@
 These plans have few, long routes (one drone, one quadruped, tens of stops each), so
 the order *within* a route carries most of the cost. PyVRP 0.14 has no intra-route
 2-opt operator, and OR-Tools' guided local search has not converged at N = 200 in a
-second; polishing their routes with segment reversal (2-opt) and segment moves of 1–3
-stops (Or-opt, either direction) gained 0.4–2 % on the bench instances at a cost of
-tens of milliseconds. Moves are evaluated on the robot's exact integer cost matrix
+second; polishing their 1 s routes with segment reversal (2-opt) and segment moves of
+1–3 stops (Or-opt, either direction) gained 0.04–3.4 % on the N = 200 bench instances
+in under 10 ms. Moves are evaluated on the robot's exact integer cost matrix
 (asymmetric: a visit's own flight is charged on the arc leaving it), best improvement
 first, fully vectorised; a polished route is kept only if it respects the robot's
 budgets and does not worsen the objective (travel + makespan term).

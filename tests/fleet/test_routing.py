@@ -350,6 +350,18 @@ def test_tasks_move_to_the_other_robot_when_the_drone_runs_out_of_battery() -> N
     assert u.reason is UnservedReason.OVER_BUDGET
 
 
+def test_a_task_can_be_replaced_under_its_id() -> None:
+    plan = solve(
+        Problem(tasks=build_tasks([occ("m", (20, 20))]), robots=(drone(),), site=open_field()), FAST
+    )
+    moved = build_tasks([occ("m", (60, 60))])
+    nxt = replan(plan, [], new_tasks=moved, removed=["occ-m"], params=FAST)
+    (stop,) = nxt.route("uav").stops
+    assert stop.target_en == (60.0, 60.0)
+    assert all(abs(vp.e_m - 60.0) <= 4.0 + 1e-9 for vp in stop.viewpoints)  # new sweep
+    assert nxt.diff.added == ("occ-m",) and nxt.diff.removed == ("occ-m",)
+
+
 def test_replan_rejects_inconsistent_progress() -> None:
     plan = solve(random_problem(9, 12), FAST)
     ground_only = next(
