@@ -6,6 +6,8 @@ An aerial :class:`~fleet.routes.RobotRoute` becomes an :class:`AerialMission`: a
 positions), each remembering the task and viewpoint it serves so that the vehicle's
 progress maps back to the plan. For every stop (one occlusion):
 
+0. one ``NAV_WAYPOINT`` per corner of the stop's detour (``Stop.approach_en``: the
+   planner's way around exclusion zones and tall obstacles), at the sweep altitude,
 1. ``DO_SET_ROI_LOCATION`` at the stop's target (the occlusion centre),
 2. one ``NAV_WAYPOINT`` per sweep viewpoint: hold time (param1), acceptance radius
    (param2), yaw = compass bearing from the viewpoint to the target (param4),
@@ -447,7 +449,8 @@ class AerialMission:
         )
 
     def index_of(self, task_id: str, viewpoint_index: int | None = None) -> int:
-        """The item index that starts ``task_id`` (its ROI), or that flies a viewpoint.
+        """The item index that starts ``task_id`` (its first detour corner, else its ROI),
+        or that flies a viewpoint.
 
         Raises
         ------
@@ -553,6 +556,18 @@ def build_aerial_mission(
         )  # fmt: skip
     last_vp = None
     for stop in route.stops:
+        # Detour corners around exclusion zones / tall obstacles come first, at the
+        # sweep altitude; they belong to the stop (index_of(task) is the first of them).
+        for e_m, n_m in stop.approach_en:
+            x, y = _latlon_int(frame, e_m, n_m)
+            items.append(
+                MissionItem(
+                    seq=0, frame=rel, command=MavCmd.NAV_WAYPOINT, param1=0.0,
+                    param2=opts.acceptance_radius_m, param3=0.0, param4=None,
+                    x=x, y=y, z=stop.viewpoints[0].alt_m, task_id=stop.task_id,
+                    role=ItemRole.WAYPOINT,
+                )
+            )  # fmt: skip
         tx, ty = _latlon_int(frame, stop.target_e_m, stop.target_n_m)
         items.append(
             MissionItem(

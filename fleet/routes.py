@@ -73,9 +73,10 @@ class Stop:
     viewpoints
         Aerial: the sweep (usually 8) in flying order. Ground: one viewpoint.
     approach_en
-        Ground only: the obstacle-avoiding polyline from the previous stop (or the
-        robot's position) to the first viewpoint, *excluding* both ends; empty for a
-        straight leg and for aerial stops.
+        The detour from the previous stop (or the robot's position) to the first
+        viewpoint, *excluding* both ends; empty for a straight leg. Ground: the path
+        around buffered obstacles. Aerial: the way around exclusion zones and
+        obstacles taller than the sweep (flown as plain waypoints).
     """
 
     task_id: str

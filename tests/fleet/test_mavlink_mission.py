@@ -119,6 +119,25 @@ def test_a_leg_through_the_crane_exclusion_is_refused() -> None:
     assert err.value.task_id == "east"
 
 
+def test_a_planned_detour_is_flown_as_waypoints_and_clears_the_exclusion() -> None:
+    f = fence()
+    crane = f.exclusion_polygons[0]
+    c = crane.centroid
+    a = sweep_stop("west", c.x - 16.0, c.y, radius_m=2.0)
+    b = sweep_stop("east", c.x + 14.0, c.y - 1.0, radius_m=2.0)
+    # The planner's way round the crane: two corners south of it.
+    south = crane.bounds[1] - 3.0
+    detour = ((c.x - 12.0, south), (c.x + 10.0, south))
+    m = build_aerial_mission(sweep_route(a, replace(b, approach_en=detour)), FRAME)
+    corners = [it for it in m.items if it.role is ItemRole.WAYPOINT]
+    assert [it.task_id for it in corners] == ["east", "east"]
+    assert all(it.command == MavCmd.NAV_WAYPOINT and it.z == 10.0 for it in corners)
+    # the detour starts the stop: a re-plan continuing with "east" flies it first
+    assert m.index_of("east") == corners[0].seq
+    assert m.items[corners[-1].seq + 1].command == MavCmd.DO_SET_ROI_LOCATION
+    validate_mission(m, fence=f, frame=FRAME)  # every leg now stays outside the crane
+
+
 def test_altitude_item_count_takeoff_and_command_rules() -> None:
     f = fence()
     high = build_aerial_mission(sweep_route(sweep_stop("hi", 0.0, 0.0, alt_m=50.0)), FRAME)
