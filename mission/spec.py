@@ -99,6 +99,7 @@ class AerialRobotSpec(RobotSpec):
     sweep_points: int
     hold_s: float
     acceptance_radius_m: float
+    endurance_s: float | None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -143,10 +144,16 @@ class ModelSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class WorldSpec:
-    """The simulated world used when a robot's link is ``"sim"``."""
+    """The simulated world used when a robot's link is ``"sim"``.
+
+    ``density`` multiplies the scenario's object counts (1.0 = its defaults);
+    ``people_per_ha`` overrides its expected number of people per hectare.
+    """
 
     scenario: Scenario
     seed: int
+    density: float = 1.0
+    people_per_ha: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -356,6 +363,7 @@ def _robot(t: _Table, frame: LocalFrame, fence: Geofence) -> RobotSpec:
             ),
             hold_s=t.get("hold_s", "number", 1.0, check=lambda v: v >= 0, rule="must be >= 0"),
             acceptance_radius_m=t.get("acceptance_radius_m", "number", 1.0, **pos),
+            endurance_s=t.get("endurance_s", "number", 1200.0, **pos),
         )
         if fence.max_alt_m is not None:
             for key in ("survey_alt_m", "sweep_alt_m"):
@@ -489,6 +497,16 @@ def load_mission(mission_dir: Path) -> MissionSpec:
         scenario=world_t.enum("scenario", Scenario, Scenario.CONSTRUCTION),
         seed=world_t.get(
             "seed", "integer", 0, check=lambda v: 0 <= v < 2**32, rule="must be in 0..2**32-1"
+        ),
+        density=world_t.get(
+            "density", "number", 1.0, check=lambda v: 0 < v <= 4, rule="must be in (0, 4]"
+        ),
+        people_per_ha=world_t.get(
+            "people_per_ha",
+            "number",
+            None,
+            check=lambda v: 0 <= v <= 200,
+            rule="must be in [0, 200]",
         ),
     )
     world_t.done()

@@ -543,7 +543,8 @@ def generate_world(
 
     area_ha = region.area / 1e4
     if recipe.tree_row_spacing_m is not None:
-        b.tree_row(fence.region, recipe.tree_row_spacing_m)
+        # a sparser site has sparser rows: spacing grows as density falls
+        b.tree_row(fence.region, recipe.tree_row_spacing_m / min(density, 1.0))
     for _ in range(_count(rng, recipe.container_rows, area_ha, density)):
         b.container_row()
     for _ in range(_count(rng, recipe.tree_clumps, area_ha, density)):
@@ -560,8 +561,12 @@ def generate_world(
     for dkind, per_ha in recipe.distractors.items():
         for _ in range(_count(rng, per_ha, area_ha, density)):
             b.distractor(dkind)
-    people = recipe.people if people_per_ha is None else people_per_ha
-    for _ in range(max(1, _count(rng, people, area_ha, density))):
+    # An explicit people density is what it says; the recipe's default scales with the rest.
+    if people_per_ha is None:
+        n_people = _count(rng, recipe.people, area_ha, density)
+    else:
+        n_people = _count(rng, people_per_ha, area_ha, 1.0)
+    for _ in range(max(1, n_people)):
         b.person(_choice(rng, recipe.placement))  # type: ignore[arg-type]
 
     x0, y0, x1, y1 = fence.region.bounds

@@ -261,7 +261,7 @@ class World:
         seed: int | None = None,
         structures: Obstacles | None = None,
         keep_clear: Iterable[tuple[float, float]] = (),
-        density: float = 1.0,
+        density: float | None = None,
         people_per_ha: float | None = None,
     ) -> World:
         """Lay out a world from a seed.
@@ -281,9 +281,11 @@ class World:
         keep_clear
             ``(east_m, north_m)`` points to keep free of objects (robot starts).
         density
-            Multiplies every object count (1.0 = the scenario's defaults).
+            Multiplies every object count (1.0 = the scenario's defaults); ``None``: the
+            mission's ``[world] density``, else 1.0.
         people_per_ha
-            Expected people per hectare instead of the scenario's default (10).
+            Expected people per hectare instead of the scenario's default (10); ``None``:
+            the mission's ``[world] people_per_ha``, else the default.
         """
         from sim.layout import generate_world
 
@@ -292,6 +294,9 @@ class World:
             fence = fence if fence is not None else mission.geofence
             scenario = scenario if scenario is not None else mission.world.scenario
             seed = seed if seed is not None else mission.world.seed
+            density = density if density is not None else mission.world.density
+            if people_per_ha is None:
+                people_per_ha = mission.world.people_per_ha
             if structures is None:
                 structures = Obstacles(
                     items=tuple(
@@ -311,7 +316,7 @@ class World:
             seed=int(seed),
             structures=structures if structures is not None else Obstacles(),
             keep_clear=starts,
-            density=density,
+            density=1.0 if density is None else density,
             people_per_ha=people_per_ha,
         )
 

@@ -1,0 +1,1386 @@
+"""The mission runner: owns the clock, the links, the cameras and the models.
+
+It walks the controller's table (:mod:`mission.controller`) through a real mission:
+
+* **PREFLIGHT** — connect the drone link and wait for a healthy autopilot; reach the
+  ground agent; check both robots are inside the fence; upload the geofence and read
+  it back.
+* **SURVEY** — a small MAVLink mission (:mod:`mission.survey`): take off, fly the
+  observation points, a frame at every heading (taken on ``MISSION_ITEM_REACHED``).
+* **PERCEIVE** — occlusion model + person detector on every survey frame,
+  georeferenced, decided (:mod:`mission.decisions`), fused across frames
+  (:mod:`mission.occlusion_map`, :mod:`mission.sightings`).
+* **PLAN** — tasks (``fleet.tasks``), HVRP + viewpoints (``fleet.routing``).
+* **DISPATCH** — the aerial mission uploaded, verified and started; the ground
+  route pushed.
+* **EXECUTE** — frames at every sweep viewpoint and every ground viewpoint go
+  through the pipeline: certified people are reported; abstained sightings become
+  active-perception requests for the ground robot; new occlusions are added.
+* **REPLAN** — ``fleet.routing.replan`` while both keep moving; the drone's mission
+  is replaced in flight continuing from the intended item; the ground route gets a
+  new revision.
+* **RETURN → COMPLETE** — RTL and landing, the ground robot holds.
+* **ABORT** — drone link lost, fence breach, operator stop (Ctrl-C) or a fatal
+  error: RTL (if the drone still answers) and ground hold.
+
+Every transition, prediction, certification, plan revision, upload, request and its
+resolution is one line in the event log. The runner never imports :mod:`sim`; what
+the robots are is decided by the links and cameras it is handed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import numpy as np
+
+from coglance.errors import CoGlanceError, LinkError, PlanningError
+from fleet.drone_types import CameraPose as DroneCameraPose
+from fleet.drone_types import DroneLink, FlightMode, LandedState, MissionProgress, MissionStatus
+from fleet.ground import GroundRoute, WaypointKind, ground_route
+from fleet.ground_api import RobotState
+from fleet.ground_link import GroundLink, GroundStatus
+from fleet.mavlink_mission import (
+    AerialMission,
+    EndAction,
+    ItemRole,
+    SweepOptions,
+    build_aerial_mission,
+    validate_mission,
+)
+from fleet.routes import RobotRoute
+from fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
+from fleet.routing_costs import Site
+from fleet.routing_params import SolveParams
+from fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, Task, build_tasks
+from mission.controller import Situation, State, Trigger, new_machine
+from mission.events import EventLog
+from mission.occlusion_map import FusionParams, OcclusionMap
+from mission.pipeline import FrameResult, Pipeline
+from mission.scoring import PlannedOcclusion
+from mission.sightings import RequestStatus, SightingLedger
+from mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
+from mission.survey import SURVEY_TASK, SurveyParams, survey_mission
+from perception.types import CameraIntrinsics, CameraPose, Frame, View
+
+__all__ = [
+    "AerialCamera",
+    "MissionClock",
+    "MissionRunner",
+    "RunParams",
+    "RunSummary",
+    "planned_occlusions",
+]
+
+log = logging.getLogger(__name__)
+
+
+class AerialCamera(Protocol):
+    """The drone's camera.
+
+    ``capture(pose)`` returns a frame whose ``pose`` is the camera's own capture pose
+    when the camera stamps its images (MAVLink ``CAMERA_IMAGE_CAPTURED``, gimbal
+    metadata), else the telemetry ``pose`` given.
+    """
+
+    async def capture(self, pose: CameraPose, *, time_s: float) -> Frame: ...
+
+
+class MissionClock:
+    """Mission seconds: wall time since start × the simulation speed-up (1 on robots)."""
+
+    def __init__(self, speedup: float = 1.0, *, monotonic: Callable[[], float] = time.monotonic):
+        self.speedup = float(speedup)
+        self._monotonic = monotonic
+        self._t0 = monotonic()
+
+    def __call__(self) -> float:
+        return (self._monotonic() - self._t0) * self.speedup
+
+    def real_s(self, mission_s: float) -> float:
+        return mission_s / self.speedup
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunParams:
+    """Timeouts and policies of a run (real seconds unless ``_mission_s``).
+
+    Parameters
+    ----------
+    survey
+        The survey pattern.
+    drone_timeout_s
+        No drone telemetry this long (wall time): the link is lost → abort.
+    ground_retry_s
+        The ground agent unreachable this long (after the link's own retries): give its
+        ``either`` tasks to the drone and report the rest unresolved.
+    max_mission_s
+        Mission time after which the run returns home whatever is left.
+    replan_interval_mission_s
+        Least mission time between two re-plans (changes are batched meanwhile).
+    poll_s
+        Wall time between two looks at the robots while executing.
+    makespan_weight_per_s
+        Planner's makespan weight (0 = the paper's pure travel sum).
+    solve_time_limit_s
+        Planner time limit for the first plan.
+    fence_margin_m
+        A drone this far outside the fence is a breach.
+    battery_reserve
+        Share of the drone's endurance kept for the return (the planner's budget is
+        the rest, less the time already flown).
+    """
+
+    survey: SurveyParams = field(default_factory=SurveyParams)
+    drone_timeout_s: float = 4.0
+    ground_retry_s: float = 6.0
+    max_mission_s: float = 3600.0
+    replan_interval_mission_s: float = 5.0
+    poll_s: float = 0.02
+    makespan_weight_per_s: float = 2.0
+    solve_time_limit_s: float = 1.0
+    fence_margin_m: float = 0.5
+    battery_reserve: float = 0.25
+    seed: int = 0
+
+
+class Abort(Exception):
+    """Internal: leave the state flow for ABORT."""
+
+    def __init__(self, trigger: Trigger, reason: str) -> None:
+        self.trigger = trigger
+        self.reason = reason
+        super().__init__(reason)
+
+
+@dataclass(kw_only=True)
+class Visit:
+    task_id: str
+    robot_id: str
+    time_s: float
+    reason: str
+
+
+@dataclass(kw_only=True)
+class RunSummary:
+    """What happened, for the report and the tests (the event log has it all too)."""
+
+    final_state: State
+    reason: str
+    plans: list[Plan] = field(default_factory=list)
+    visits: list[Visit] = field(default_factory=list)
+    replans: list[dict[str, Any]] = field(default_factory=list)
+    perception_ms: list[float] = field(default_factory=list)
+    plan_latency_ms: list[float] = field(default_factory=list)
+    drone_track: list[tuple[float, float, float]] = field(default_factory=list)
+    ground_track: list[tuple[float, float, float]] = field(default_factory=list)
+    aerial_missions: list[AerialMission] = field(default_factory=list)
+    ground_routes: list[GroundRoute] = field(default_factory=list)
+    unresolved_tasks: list[str] = field(default_factory=list)
+    ground_degraded: bool = False
+    mission_time_s: float = 0.0
+
+
+def _robot_kind(spec_kind: str) -> RobotKind:
+    return RobotKind.AERIAL if spec_kind == "aerial" else RobotKind.GROUND
+
+
+class MissionRunner:
+    """Runs one mission end to end.
+
+    Parameters
+    ----------
+    spec
+        The validated mission.
+    drone
+        The drone link (not yet connected) and the URL to connect it to.
+    ground
+        The ground link (``None``: no ground robot; its tasks are reported unresolved).
+    aerial_camera
+        Frames from the drone's camera.
+    pipeline
+        Models + certifiers (which system runs).
+    events
+        The run's event log.
+    clock
+        Mission time.
+    params
+        Timeouts and policies.
+    on_status
+        Called with a small status dict whenever something changes (live view).
+    """
+
+    def __init__(
+        self,
+        spec: MissionSpec,
+        *,
+        drone: DroneLink,
+        drone_url: str,
+        ground: GroundLink | None,
+        aerial_camera: AerialCamera,
+        pipeline: Pipeline,
+        events: EventLog,
+        clock: MissionClock,
+        params: RunParams | None = None,
+        on_status: Callable[[dict[str, Any]], None] | None = None,
+    ) -> None:
+        if not spec.aerial:
+            raise PlanningError("the mission has no aerial robot; the survey needs one")
+        self.spec = spec
+        self.uav: AerialRobotSpec = spec.aerial[0]
+        self.ugv: GroundRobotSpec | None = spec.ground[0] if spec.ground else None
+        self.drone = drone
+        self.drone_url = drone_url
+        self.ground = ground
+        self.camera = aerial_camera
+        self.pipeline = pipeline
+        self.events = events
+        self.clock = clock
+        self.params = params or RunParams()
+        self.on_status = on_status
+        self.machine = new_machine()
+        self.occlusions = OcclusionMap(spec.geofence, FusionParams())
+        self.ledger = SightingLedger()
+        self.summary = RunSummary(final_state=State.PREFLIGHT, reason="")
+        self.site = Site(fence=spec.geofence, obstacles=spec.obstacles)
+        # live robot state
+        self.pose: DroneCameraPose | None = None
+        self.pose_wall: float | None = None
+        self.progress: MissionProgress | None = None
+        self.landed: LandedState = LandedState.UNKNOWN
+        self.mode: FlightMode = FlightMode.UNKNOWN
+        self.flying_mission = False  # set while the drone should be in mission mode
+        self.takeoff_s: float | None = None
+        self.ground_status: GroundStatus | None = None
+        self.ground_fail_since: float | None = None
+        self.ground_degraded = self.ugv is None or ground is None
+        # plan state
+        self.plan: Plan | None = None
+        self.mission: AerialMission | None = None
+        self.route: GroundRoute | None = None
+        self.visited: dict[str, set[str]] = {}
+        self.task_of_occlusion: dict[str, list[str]] = {}
+        self.pending_tasks: list[Task] = []
+        self.pending_removed: list[str] = []
+        self.request_task: dict[str, str] = {}  # task_id -> request id
+        self.last_replan_s = -math.inf
+        self._reached_done = -1
+        self._frames_at: set[tuple[int, int]] = set()  # (mission revision, seq)
+        self._ground_frames_at: set[tuple[int, int]] = set()  # (route revision, index)
+        self._bg: list[asyncio.Task[Any]] = []
+        self._survey_frames: list[Frame] = []
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _situation(self, **kw: Any) -> Situation:
+        open_tasks = 0
+        if self.plan is not None:
+            done = set().union(*self.visited.values()) if self.visited else set()
+            open_tasks = len(self.plan.served - done)
+        base = dict(
+            drone_healthy=self.pose is not None,
+            ground_reachable=self.ground_status is not None,
+            ground_degraded=self.ground_degraded,
+            open_tasks=open_tasks + len(self.pending_tasks),
+            open_requests=len(self.ledger.open_requests()),
+            drone_landed=self.landed is LandedState.ON_GROUND,
+        )
+        base.update(kw)
+        return Situation(**base)
+
+    def _fire(self, trigger: Trigger, situation: Situation | None = None, **detail: Any) -> None:
+        src, dst = self.machine.fire(trigger, situation or self._situation())
+        self.events.emit(
+            "transition", source=src.value, trigger=trigger.value, target=dst.value, **detail
+        )
+        self._status(f"{src.value} → {dst.value}")
+
+    def _status(self, note: str = "") -> None:
+        if self.on_status is None:
+            return
+        done = set().union(*self.visited.values()) if self.visited else set()
+        served = self.plan.served if self.plan else frozenset()
+        gs = self.ground_status
+        self.on_status(
+            {
+                "t_s": self.clock(),
+                "state": self.machine.state.value,
+                "drone": None
+                if self.pose is None
+                else (self.pose.position.e_m, self.pose.position.n_m, self.pose.position.alt_rel_m),
+                "ground": None if gs is None else (gs.e_m, gs.n_m, gs.state.value),
+                "tasks_left": len(served - done),
+                "requests_open": len(self.ledger.open_requests()),
+                "finds": len(self.ledger.finds),
+                "note": note,
+            }
+        )
+
+    # ---------------------------------------------------------------- background
+    async def _watch_pose(self) -> None:
+        async for p in self.drone.camera_poses():
+            self.pose = p
+            self.pose_wall = time.monotonic()
+            pos = p.position
+            if pos.e_m is not None and pos.n_m is not None:
+                tr = self.summary.drone_track
+                if not tr or math.dist(tr[-1][1:], (pos.e_m, pos.n_m)) > 0.5:
+                    tr.append((self.clock(), pos.e_m, pos.n_m))
+
+    async def _watch_progress(self) -> None:
+        async for p in self.drone.mission_progress():
+            self.progress = p
+
+    async def _watch_mode(self) -> None:
+        async for m in self.drone.flight_modes():
+            if m is not self.mode:
+                self.events.emit("flight_mode", robot=self.uav.robot_id, mode=m.value)
+            self.mode = m
+
+    async def _watch_landed(self) -> None:
+        async for s in self.drone.landed_states():
+            self.landed = s
+
+    async def _watch_texts(self) -> None:
+        async for t in self.drone.status_texts():
+            self.events.emit("vehicle_text", severity=t.severity, text=t.text)
+
+    def _start_watchers(self) -> None:
+        for coro in (
+            self._watch_pose,
+            self._watch_progress,
+            self._watch_landed,
+            self._watch_texts,
+            self._watch_mode,
+        ):
+            self._bg.append(asyncio.ensure_future(coro()))
+
+    async def _stop_watchers(self) -> None:
+        for t in self._bg:
+            t.cancel()
+        for t in self._bg:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._bg.clear()
+
+    def _check_drone(self) -> None:
+        """Abort on a lost link or a fence breach (called from every wait loop)."""
+        if (
+            self.pose_wall is not None
+            and time.monotonic() - self.pose_wall > self.params.drone_timeout_s
+        ):
+            raise Abort(
+                Trigger.DRONE_LOST,
+                f"no telemetry from {self.uav.robot_id} for "
+                f"{time.monotonic() - self.pose_wall:.1f} s "
+                f"(limit {self.params.drone_timeout_s} s)",
+            )
+        if self.flying_mission and self.mode in (FlightMode.RETURN_TO_LAUNCH, FlightMode.LAND):
+            raise Abort(
+                Trigger.FATAL,
+                f"{self.uav.robot_id} left the mission by itself ({self.mode.value}; see the "
+                "vehicle's messages, e.g. a battery failsafe)",
+            )
+        if self.pose is not None and self.pose.position.e_m is not None:
+            pos = self.pose.position
+            d = self.spec.geofence.distance_to_boundary((pos.e_m, pos.n_m))
+            if d < -self.params.fence_margin_m:
+                raise Abort(
+                    Trigger.FENCE_BREACH,
+                    f"{self.uav.robot_id} at ({pos.e_m:.1f} E, {pos.n_m:.1f} N) is {-d:.1f} m "
+                    "outside the geofence",
+                )
+
+    async def _wait(self, pred: Callable[[], bool], *, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not pred():
+            self._check_drone()
+            if time.monotonic() > deadline:
+                raise Abort(Trigger.FATAL, f"timed out after {timeout_s:.0f} s waiting for {what}")
+            await asyncio.sleep(self.params.poll_s)
+
+    # ---------------------------------------------------------------- the run
+    async def run(self) -> RunSummary:
+        reason = ""
+        try:
+            await self._preflight()
+            await self._survey()
+            await self._perceive_survey()
+            await self._plan_and_dispatch()
+            if self.machine.state is State.EXECUTE:
+                await self._execute()
+            await self._return_home()
+            reason = "mission complete"
+        except Abort as exc:
+            reason = exc.reason
+            await self._abort(exc.trigger, exc.reason)
+        except (KeyboardInterrupt, asyncio.CancelledError):
+            reason = "operator stop (interrupted)"
+            await self._abort(Trigger.OPERATOR_STOP, reason)
+        except CoGlanceError as exc:
+            reason = f"{type(exc).__name__}: {exc}"
+            await self._abort(Trigger.FATAL, reason)
+        finally:
+            await self._stop_watchers()
+        self.summary.final_state = self.machine.state
+        self.summary.reason = reason
+        self.summary.mission_time_s = self.clock()
+        self.summary.ground_degraded = self.ground_degraded
+        self.events.emit("run_end", state=self.machine.state.value, reason=reason)
+        return self.summary
+
+    # ---------------------------------------------------------------- PREFLIGHT
+    async def _preflight(self) -> None:
+        spec = self.spec
+        self.events.emit(
+            "mission",
+            name=spec.name,
+            robots=[r.robot_id for r in spec.robots],
+            fence_area_m2=round(spec.geofence.area_m2, 1),
+            speedup=self.clock.speedup,
+        )
+        try:
+            await self.drone.connect(self.drone_url, timeout_s=15.0)
+            await self.drone.wait_healthy(timeout_s=30.0)
+        except LinkError as exc:
+            raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
+        self._start_watchers()
+        await self._wait(lambda: self.pose is not None, timeout_s=15, what="drone telemetry")
+        self.events.emit("link", robot=self.uav.robot_id, url=self.drone_url, healthy=True)
+        if self.ground is not None:
+            try:
+                self.ground_status = await self.ground.status()
+                self.events.emit(
+                    "link",
+                    robot=self.ugv.robot_id if self.ugv else None,
+                    healthy=True,
+                    state=self.ground_status.state.value,
+                )
+            except LinkError as exc:
+                self.events.emit(
+                    "link",
+                    robot=self.ugv.robot_id if self.ugv else None,
+                    healthy=False,
+                    error=str(exc),
+                )
+                self.ground_degraded = True
+        inside = True
+        pos = self.pose.position if self.pose else None
+        if pos is None or pos.e_m is None or not spec.geofence.contains((pos.e_m, pos.n_m)):
+            inside = False
+        gs = self.ground_status
+        if gs is not None and gs.e_m is not None and not spec.geofence.contains((gs.e_m, gs.n_m)):
+            inside = False
+        self.events.emit("check", name="robots_inside_fence", ok=inside)
+        fence_ok = False
+        try:
+            await self.drone.upload_geofence(spec.geofence, spec.frame)
+            fence_ok = True
+        except LinkError as exc:
+            self.events.emit("check", name="geofence_upload", ok=False, error=str(exc))
+        self.events.emit("check", name="geofence_verified", ok=fence_ok)
+        sit = self._situation(robots_inside_fence=inside, fence_verified=fence_ok)
+        if not (inside and fence_ok):
+            raise Abort(
+                Trigger.FATAL,
+                "preflight failed: "
+                + ", ".join(
+                    n
+                    for n, ok in (("robots inside fence", inside), ("geofence verified", fence_ok))
+                    if not ok
+                ),
+            )
+        self._fire(Trigger.PREFLIGHT_PASSED, sit)
+
+    # ---------------------------------------------------------------- SURVEY
+    async def _survey(self) -> None:
+        m = survey_mission(
+            self.spec.geofence,
+            self.spec.frame,
+            start_en=self.uav.start_en,
+            alt_m=self.uav.survey_alt_m,
+            params=self.params.survey,
+            robot_id=self.uav.robot_id,
+            acceptance_radius_m=self.uav.acceptance_radius_m,
+        )
+        validate_mission(m, fence=self.spec.geofence, frame=self.spec.frame)
+        await self._upload_and_start(m, first_index=0, kind="survey")
+        self.takeoff_s = self.clock()
+        frames_wanted = {it.seq for it in m.items if it.task_id == SURVEY_TASK}
+        last = max(frames_wanted)
+        timeout = self.clock.real_s(len(frames_wanted) * 60.0) + 60.0
+        deadline = time.monotonic() + timeout
+        while True:
+            self._check_drone()
+            for seq in self._newly_reached():
+                if seq in frames_wanted:
+                    self._survey_frames.append(await self._aerial_frame(seq))
+            if self._reached_done >= last:
+                break
+            if time.monotonic() > deadline:
+                raise Abort(Trigger.FATAL, f"survey did not finish within {timeout:.0f} s")
+            await asyncio.sleep(self.params.poll_s)
+        self.events.emit("survey_done", frames=len(self._survey_frames))
+        self._fire(Trigger.SURVEY_DONE, self._situation(frames_taken=len(self._survey_frames)))
+
+    async def _upload_and_start(self, m: AerialMission, *, first_index: int, kind: str) -> None:
+        try:
+            rep = await self.drone.upload_mission(m)
+        except LinkError as exc:
+            self.events.emit("upload", robot=self.uav.robot_id, kind=kind, ok=False, error=str(exc))
+            raise Abort(Trigger.FATAL, f"{kind} mission upload failed: {exc}") from exc
+        self.events.emit(
+            "upload",
+            robot=self.uav.robot_id,
+            kind=kind,
+            ok=True,
+            items=rep.items,
+            mission_id=rep.mission_id,
+            upload_s=round(rep.upload_s, 3),
+            verify_s=round(rep.verify_s, 3),
+            valid_s=round(rep.valid_s, 3),
+            revision=m.revision,
+        )
+        self.mission = m
+        self._reached_done = first_index - 1
+        self.summary.aerial_missions.append(m)
+        await self.drone.start_mission(first_index)
+        self.flying_mission = True
+        self.events.emit(
+            "command", robot=self.uav.robot_id, command="mission_start", index=first_index
+        )
+
+    def _newly_reached(self) -> list[int]:
+        """Reported items reached since the last call, in order (current mission)."""
+        p = self.progress
+        if p is None or self.mission is None or p.reached_seq is None:
+            return []
+        if (
+            p.mission_id is not None
+            and self.mission is not None
+            and p.total is not None
+            and p.total != len(self.mission)
+        ):
+            return []
+        r = p.reached_seq
+        if r <= self._reached_done:
+            return []
+        reported = [s for s in self.mission.reported_indices if self._reached_done < s <= r]
+        self._reached_done = r
+        return reported
+
+    async def _aerial_frame(self, seq: int) -> Frame:
+        assert self.pose is not None and self.mission is not None
+        pos = self.pose.position
+        pose = CameraPose(
+            east_m=float(pos.e_m or 0.0),
+            north_m=float(pos.n_m or 0.0),
+            up_m=float(pos.alt_rel_m),
+            yaw_deg=float(self.pose.yaw_deg),
+            pitch_deg=float(self.pose.pitch_deg),
+        )
+        frame = await self.camera.capture(pose, time_s=self.clock())
+        if frame.pose is not None:
+            pose = frame.pose
+        it = self.mission[seq]
+        self.events.emit(
+            "frame",
+            robot=self.uav.robot_id,
+            frame_id=frame.frame_id,
+            item=seq,
+            task_id=it.task_id,
+            viewpoint=it.viewpoint_index,
+            pose=[
+                round(pose.east_m, 2),
+                round(pose.north_m, 2),
+                round(pose.up_m, 2),
+                round(pose.yaw_deg, 1),
+                round(pose.pitch_deg, 1),
+            ],
+        )
+        return frame
+
+    # ---------------------------------------------------------------- PERCEIVE
+    def _absorb(self, res: FrameResult, *, executing: bool) -> tuple[list[str], list[str]]:
+        """Fuse a frame's observations; return (new occlusion tracks, new requests)."""
+        self.summary.perception_ms.append(res.perception_ms)
+        new, _updated = self.occlusions.add(res.occlusions, executing=executing)
+        self.events.emit(
+            "prediction",
+            frame_id=res.frame_id,
+            robot=res.robot_id,
+            view=res.view,
+            occlusions=[
+                {
+                    "probs": [round(p, 4) for p in o.probs],
+                    "decision": o.decision.kind.value,
+                    "label": o.decision.label,
+                    "set": list(o.decision.prediction_set),
+                    "area_m2": round(o.footprint.area, 1),
+                }
+                for o in res.occlusions
+            ],
+            detections=[
+                {
+                    "point": [round(s.point_en[0], 2), round(s.point_en[1], 2)],
+                    "decision": s.decision.kind.value,
+                    "label": s.decision.label,
+                    "top": s.decision.top_label,
+                    "set": list(s.decision.prediction_set),
+                    "confidence": round(s.decision.confidence, 4),
+                }
+                for s in res.sightings
+            ],
+            raw_occlusions=res.raw_occlusions,
+            raw_detections=res.raw_detections,
+            perception_ms=round(res.perception_ms, 2),
+            new_tracks=new,
+        )
+        new_requests: list[str] = []
+        for s in res.sightings:
+            for ev in self.ledger.observe(s):
+                if ev.kind in ("find", "request", "resolved"):
+                    self.events.emit(
+                        ev.kind if ev.kind != "resolved" else "request_resolved",
+                        ref=ev.ref,
+                        detail=ev.detail,
+                        robot=s.robot_id,
+                        view=s.view,
+                        point=[round(s.point_en[0], 2), round(s.point_en[1], 2)],
+                        decision=s.decision.kind.value,
+                        confidence=round(s.decision.confidence, 4),
+                        guarantee=s.decision.guarantee,
+                        frame_id=s.frame_id,
+                    )
+                if ev.kind == "request" and ev.ref is not None:
+                    new_requests.append(ev.ref)
+        return new, new_requests
+
+    async def _perceive_survey(self) -> None:
+        for frame in self._survey_frames:
+            res = self.pipeline.process(frame, robot_id=self.uav.robot_id, time_s=frame.time_s)
+            self._absorb(res, executing=False)
+        self._fire(Trigger.PERCEIVED)
+
+    # ---------------------------------------------------------------- PLAN / DISPATCH
+    def _certification_event(self, oid: str) -> None:
+        t = self.occlusions.tracks[oid]
+        d = t.decision
+        self.events.emit(
+            "certification",
+            occlusion=oid,
+            decision=d.kind.value,
+            label=d.label,
+            top=d.top_label,
+            set=list(d.prediction_set),
+            confidence=round(d.confidence, 4),
+            guarantee=d.guarantee,
+            centroid=[round(c, 2) for c in t.centroid_en],
+            area_m2=round(t.footprint.area, 1),
+            observations=len(t.observations),
+        )
+
+    def _robots(self) -> list[Robot]:
+        out = []
+        uav = self.uav
+        pos = self.pose.position if self.pose else None
+        en = (pos.e_m, pos.n_m) if pos is not None and pos.e_m is not None else uav.start_en
+        out.append(
+            Robot(
+                robot_id=uav.robot_id,
+                kind=RobotKind.AERIAL,
+                position_en=en,
+                speed_m_s=uav.cruise_speed_m_s,
+                hold_s=uav.hold_s,
+                sweep_alt_m=uav.sweep_alt_m,
+                sweep_radius_m=uav.sweep_radius_m,
+                sweep_points=uav.sweep_points,
+                budget_s=self._drone_budget_s(),
+            )
+        )
+        if self.ugv is not None and not self.ground_degraded:
+            gs = self.ground_status
+            gen = (gs.e_m, gs.n_m) if gs is not None and gs.e_m is not None else self.ugv.start_en
+            out.append(
+                Robot(
+                    robot_id=self.ugv.robot_id,
+                    kind=RobotKind.GROUND,
+                    position_en=gen,
+                    speed_m_s=self.ugv.cruise_speed_m_s,
+                    hold_s=self.ugv.hold_s,
+                    standoff_m=self.ugv.standoff_m,
+                    body_radius_m=self.ugv.body_radius_m,
+                )
+            )
+        return out
+
+    def _drone_budget_s(self) -> float | None:
+        """Flight time left for new work: endurance minus time flown, less a reserve."""
+        if self.uav.endurance_s is None:
+            return None
+        flown = self.clock() - (self.takeoff_s if self.takeoff_s is not None else self.clock())
+        left = self.uav.endurance_s * (1.0 - self.params.battery_reserve) - flown
+        return max(left, 1.0)
+
+    def _tasks_for(self, oids: list[str], request_ids: list[str]) -> list[Task]:
+        targets = []
+        for oid in oids:
+            t = self.occlusions.tracks[oid]
+            targets.append(
+                OcclusionTarget(
+                    occlusion_id=oid,
+                    footprint=t.footprint,
+                    label=t.label,
+                    prediction_set=t.prediction_set,
+                )
+            )
+        reqs = []
+        for rid in request_ids:
+            r = self.ledger.requests[rid]
+            reqs.append(Request(request_id=r.task_request_id, point_en=r.point_en))
+        tasks = list(build_tasks(targets, reqs))
+        for task in tasks:
+            if task.reason.startswith("occlusion:"):
+                self.task_of_occlusion.setdefault(task.source_id, []).append(task.task_id)
+            else:
+                base = task.source_id.split(".")[0]
+                self.request_task[task.task_id] = base
+        return tasks
+
+    async def _plan_and_dispatch(self) -> None:
+        ready = self.occlusions.ready(require_confirmation=False)
+        oids = [t.occlusion_id for t in ready]
+        self.occlusions.lock(oids)
+        for oid in oids:
+            self._certification_event(oid)
+        reqs = [r.request_id for r in self.ledger.open_requests()]
+        tasks = self._tasks_for(oids, reqs)
+        t0 = time.perf_counter()
+        problem = Problem(
+            tasks=tuple(tasks),
+            robots=tuple(self._robots()),
+            site=self.site,
+            objective=Objective(makespan_weight_per_s=self.params.makespan_weight_per_s),
+        )
+        # planning runs off the event loop so telemetry keeps flowing meanwhile
+        plan = await asyncio.to_thread(
+            solve,
+            problem,
+            SolveParams(seed=self.params.seed, time_limit_s=self.params.solve_time_limit_s),
+        )
+        self._record_plan(plan, latency_s=time.perf_counter() - t0)
+        self._fire(Trigger.PLANNED, self._situation(tasks_planned=len(plan.served)))
+        if self.machine.state is State.RETURN:
+            return
+        await self._dispatch(plan, first=True)
+        self._fire(
+            Trigger.DISPATCHED,
+            self._situation(
+                aerial_mission_verified=True, ground_route_accepted=self.route is not None
+            ),
+        )
+
+    def _record_plan(self, plan: Plan, *, latency_s: float) -> None:
+        self.plan = plan
+        self.summary.plans.append(plan)
+        self.summary.plan_latency_ms.append(latency_s * 1e3)
+        for r in plan.routes:
+            self.visited.setdefault(r.robot_id, set())
+        self.events.emit(
+            "plan",
+            revision=plan.revision,
+            cost=round(plan.cost, 2),
+            travel_cost=round(plan.travel_cost, 2),
+            makespan_s=round(plan.makespan_s, 1),
+            latency_ms=round(latency_s * 1e3, 1),
+            routes={r.robot_id: list(r.task_ids) for r in plan.routes},
+            unserved=[
+                {"task": u.task_id, "reason": u.reason.value, "detail": u.detail}
+                for u in plan.unserved
+            ],
+            diff=None
+            if plan.diff is None
+            else {
+                "added": list(plan.diff.added),
+                "removed": list(plan.diff.removed),
+                "completed": list(plan.diff.completed),
+                "moved": [[m.task_id, m.from_robot, m.to_robot] for m in plan.diff.moved],
+            },
+        )
+        for u in plan.unserved:
+            if u.task_id not in self.summary.unresolved_tasks:
+                self.summary.unresolved_tasks.append(u.task_id)
+
+    def _sweep_options(self) -> SweepOptions:
+        return SweepOptions(
+            acceptance_radius_m=self.uav.acceptance_radius_m, end_action=EndAction.LOITER
+        )
+
+    async def _dispatch(
+        self, plan: Plan, *, first: bool, trim: tuple[str, int] | None = None
+    ) -> None:
+        aerial = plan.route(self.uav.robot_id)
+        if aerial.stops:
+            if trim is not None:
+                aerial = _trimmed(aerial, *trim)
+            m = build_aerial_mission(aerial, self.spec.frame, options=self._sweep_options())
+            validate_mission(m, fence=self.spec.geofence, frame=self.spec.frame)
+            flying_mission = (
+                not first
+                and self.progress is not None
+                and self.progress.status in (MissionStatus.ACTIVE, MissionStatus.PAUSED)
+                and self._drone_busy()
+            )
+            if flying_mission:
+                await self._replace_in_flight(m)
+            else:
+                await self._upload_and_start(m, first_index=0, kind="sweeps")
+        if self.ugv is not None and not self.ground_degraded and self.ground is not None:
+            groute = plan.route(self.ugv.robot_id)
+            if groute.stops:
+                await self._push_ground(groute)
+
+    def _drone_busy(self) -> bool:
+        """Whether the drone is still flying items of the current mission (not loitering at
+        its end)."""
+        if self.mission is None or self.progress is None:
+            return False
+        cur = self.progress.current_seq
+        return 0 <= cur < len(self.mission) and self.mission[cur].role is not ItemRole.LOITER
+
+    async def _replace_in_flight(self, m: AerialMission) -> None:
+        before = self.progress.current_seq if self.progress else None
+        t0 = time.perf_counter()
+        try:
+            rep = await self.drone.replace_in_flight(m, 0)
+        except LinkError as exc:
+            self.events.emit(
+                "upload",
+                robot=self.uav.robot_id,
+                kind="replace_in_flight",
+                ok=False,
+                error=str(exc),
+            )
+            raise Abort(Trigger.FATAL, f"in-flight mission replacement failed: {exc}") from exc
+        # the vehicle's own report is the truth: wait for it to show the intended item
+        await self._wait(
+            lambda: self.progress is not None and self.progress.mission_id == rep.mission_id,
+            timeout_s=10,
+            what="the vehicle to report the replaced mission",
+        )
+        reported = self.progress.current_seq if self.progress else None
+        self.mission = m
+        self._reached_done = -1
+        self.summary.aerial_missions.append(m)
+        info = {
+            "robot": self.uav.robot_id,
+            "kind": "replace_in_flight",
+            "ok": True,
+            "revision": m.revision,
+            "items": rep.items,
+            "mission_id": rep.mission_id,
+            "intended_index": 0,
+            "reported_index": reported,
+            "previous_index": before,
+            "continued": reported in _first_flown(m, 0),
+            "task_id": m[0].task_id,
+            "viewpoint": m[1].viewpoint_index if len(m) > 1 else None,
+            "latency_ms": round((time.perf_counter() - t0) * 1e3, 1),
+        }
+        self.events.emit("upload", **info)
+        self.summary.replans.append(info)
+
+    async def _push_ground(self, groute_rr: RobotRoute) -> None:
+        assert self.ground is not None and self.ugv is not None
+        route = ground_route(groute_rr, self.spec.frame, route_id=f"{self.ugv.robot_id}-route")
+        try:
+            res = await self.ground.push_route(route, start_index=0)
+        except LinkError as exc:
+            self.events.emit("route_push", robot=self.ugv.robot_id, ok=False, error=str(exc))
+            self._ground_failed()
+            return
+        self.route = route
+        self.summary.ground_routes.append(route)
+        self.events.emit(
+            "route_push",
+            robot=self.ugv.robot_id,
+            ok=True,
+            route_id=res.route_id,
+            revision=res.revision,
+            result=res.result.value,
+            waypoints=res.waypoint_count,
+            attempts=res.attempts,
+        )
+
+    def _ground_failed(self) -> None:
+        if self.ground_fail_since is None:
+            self.ground_fail_since = time.monotonic()
+
+    # ---------------------------------------------------------------- EXECUTE
+    def _open_tasks(self) -> set[str]:
+        if self.plan is None:
+            return set()
+        done = set().union(*self.visited.values()) if self.visited else set()
+        return set(self.plan.served) - done
+
+    async def _execute(self) -> None:
+        start_s = self.clock()
+        while True:
+            self._check_drone()
+            changed = False
+            for seq in self._newly_reached():
+                changed |= await self._on_drone_reached(seq)
+            changed |= await self._poll_ground()
+            if (
+                self.ground_fail_since is not None
+                and not self.ground_degraded
+                and time.monotonic() - self.ground_fail_since > self.params.ground_retry_s
+            ):
+                await self._degrade_ground()
+                continue
+            if self.pending_tasks or self.pending_removed:
+                due = self.clock() - self.last_replan_s >= self.params.replan_interval_mission_s
+                ground_idle = self.ground_status is not None and self.ground_status.state in (
+                    RobotState.COMPLETED,
+                    RobotState.IDLE,
+                )
+                drone_idle = not self._drone_busy()
+                if due or ground_idle or drone_idle:
+                    await self._replan()
+                    continue
+            if (
+                not self._open_tasks()
+                and not self.pending_tasks
+                and not self.ledger.open_requests()
+            ):
+                self._fire(Trigger.WORK_DONE)
+                return
+            if self.clock() - start_s > self.params.max_mission_s:
+                self.events.emit("timeout", mission_s=round(self.clock() - start_s, 1))
+                for tid in sorted(self._open_tasks()):
+                    self.summary.unresolved_tasks.append(tid)
+                self.visited.setdefault("timeout", set()).update(self._open_tasks())
+                for r in self.ledger.open_requests():
+                    r.status = RequestStatus.UNRESOLVED
+                self.pending_tasks.clear()
+                self._fire(Trigger.WORK_DONE)
+                return
+            if changed:
+                self._status()
+            await asyncio.sleep(self.params.poll_s)
+
+    def _mark_visited(self, task_id: str, robot_id: str) -> None:
+        if task_id in self.visited.setdefault(robot_id, set()):
+            return
+        self.visited[robot_id].add(task_id)
+        reason = self.plan.problem.task(task_id).reason if self.plan else ""
+        self.summary.visits.append(
+            Visit(task_id=task_id, robot_id=robot_id, time_s=self.clock(), reason=reason)
+        )
+        self.events.emit("visit", task_id=task_id, robot=robot_id, reason=reason)
+
+    async def _on_drone_reached(self, seq: int) -> bool:
+        assert self.mission is not None
+        it = self.mission[seq]
+        if it.role is not ItemRole.SWEEP or it.task_id is None:
+            return False
+        key = (self.mission.revision, seq)
+        changed = False
+        if key not in self._frames_at:
+            self._frames_at.add(key)
+            frame = await self._aerial_frame(seq)
+            res = self.pipeline.process(frame, robot_id=self.uav.robot_id, time_s=self.clock())
+            changed |= self._after_frame(res)
+        last_vp = max(
+            (
+                x.viewpoint_index
+                for x in self.mission.items
+                if x.task_id == it.task_id and x.role is ItemRole.SWEEP
+            ),
+            default=None,
+        )
+        if it.viewpoint_index == last_vp:
+            self._mark_visited(it.task_id, self.uav.robot_id)
+            changed = True
+        return changed
+
+    def _after_frame(self, res: FrameResult) -> bool:
+        _new, new_reqs = self._absorb(res, executing=True)
+        ready = [t.occlusion_id for t in self.occlusions.ready(require_confirmation=True)]
+        changed = False
+        if ready:
+            self.occlusions.lock(ready)
+            for oid in ready:
+                self._certification_event(oid)
+            self.pending_tasks.extend(self._tasks_for(ready, []))
+            self.events.emit("new_occlusions", occlusions=ready)
+            changed = True
+        if new_reqs and self.ugv is not None and not self.ground_degraded:
+            self.pending_tasks.extend(self._tasks_for([], new_reqs))
+            changed = True
+        elif new_reqs:
+            for rid in new_reqs:
+                req = self.ledger.requests[rid]
+                req.status = RequestStatus.UNRESOLVED
+                self.events.emit("request_resolved", ref=rid, detail="unresolved: no ground robot")
+        # requests settled meanwhile need no visit any more
+        for tid, rid in list(self.request_task.items()):
+            req = self.ledger.requests.get(rid)
+            if (
+                req is not None
+                and not req.open
+                and tid in self._open_tasks()
+                and tid not in self.pending_removed
+            ):
+                robot = self.plan.robot_of(tid) if self.plan else None
+                if robot is not None and not self._is_current(robot, tid):
+                    self.pending_removed.append(tid)
+                    changed = True
+        return changed
+
+    def _is_current(self, robot_id: str, task_id: str) -> bool:
+        return self._current_task(robot_id) == task_id
+
+    def _current_task(self, robot_id: str) -> str | None:
+        if robot_id == self.uav.robot_id:
+            if self.mission is None or self.progress is None or not self._drone_busy():
+                return None
+            tid = self.mission[self.progress.current_seq].task_id
+            if tid is None or tid == SURVEY_TASK or tid in self.visited.get(robot_id, set()):
+                return None
+            return tid
+        gs = self.ground_status
+        if self.route is None or gs is None or gs.waypoint_index is None:
+            return None
+        if gs.route_id != self.route.route_id or gs.revision != self.route.revision:
+            return None
+        for wp in self.route.waypoints[gs.waypoint_index :]:
+            if wp.kind is WaypointKind.VIEWPOINT and wp.task_id is not None:
+                if wp.task_id in self.visited.get(robot_id, set()):
+                    continue
+                return wp.task_id
+        return None
+
+    async def _poll_ground(self) -> bool:
+        if self.ground is None or self.ugv is None or self.ground_degraded:
+            return False
+        try:
+            st = await self.ground.status()
+        except LinkError as exc:
+            if self.ground_fail_since is None:
+                self.events.emit("link", robot=self.ugv.robot_id, healthy=False, error=str(exc))
+            self._ground_failed()
+            return False
+        if self.ground_fail_since is not None:
+            self.events.emit("link", robot=self.ugv.robot_id, healthy=True, recovered=True)
+            self.ground_fail_since = None
+        self.ground_status = st
+        if st.e_m is not None and st.n_m is not None:
+            tr = self.summary.ground_track
+            if not tr or math.dist(tr[-1][1:], (st.e_m, st.n_m)) > 0.3:
+                tr.append((self.clock(), st.e_m, st.n_m))
+        route = self.route
+        if route is None or st.route_id != route.route_id or st.revision != route.revision:
+            return False
+        changed = False
+        idx = len(route.waypoints) if st.state is RobotState.COMPLETED else (st.waypoint_index or 0)
+        # at a viewpoint: take the frame while the robot stands there
+        if st.state in (RobotState.DWELLING,) and idx < len(route.waypoints):
+            wp = route.waypoints[idx]
+            key = (route.revision, idx)
+            if wp.kind is WaypointKind.VIEWPOINT and key not in self._ground_frames_at:
+                self._ground_frames_at.add(key)
+                changed |= await self._ground_frame(wp.task_id)
+        # waypoints passed: their tasks are visited
+        for k in range(min(idx, len(route.waypoints))):
+            wp = route.waypoints[k]
+            done = self.visited.get(self.ugv.robot_id, set())
+            if wp.kind is not WaypointKind.VIEWPOINT or wp.task_id is None or wp.task_id in done:
+                continue
+            if (route.revision, k) not in self._ground_frames_at:
+                # passed without a frame (fast hold): take one now, from where it is
+                self._ground_frames_at.add((route.revision, k))
+                changed |= await self._ground_frame(wp.task_id)
+            self._mark_visited(wp.task_id, self.ugv.robot_id)
+            self._request_visited(wp.task_id)
+            changed = True
+        return changed
+
+    def _request_visited(self, task_id: str) -> bool:
+        rid = self.request_task.get(task_id)
+        if rid is None:
+            return False
+        ev = self.ledger.visited(rid)
+        if ev is None:
+            return False
+        if ev.kind == "resolved":
+            self.events.emit(
+                "request_resolved",
+                ref=rid,
+                detail=ev.detail,
+                robot=self.ugv.robot_id if self.ugv else None,
+            )
+            return True
+        self.events.emit(
+            "request", ref=rid, detail=ev.detail, robot=self.ugv.robot_id if self.ugv else None
+        )
+        self.pending_tasks.extend(self._tasks_for([], [rid]))
+        return True
+
+    async def _ground_frame(self, task_id: str | None) -> bool:
+        assert self.ground is not None and self.ugv is not None
+        try:
+            gf = await self.ground.latest_frame()
+        except LinkError as exc:
+            self.events.emit("frame", robot=self.ugv.robot_id, ok=False, error=str(exc))
+            return False
+        if gf.e_m is None or gf.n_m is None or gf.intrinsics is None:
+            return False
+        k = gf.intrinsics
+        h, w = gf.image.shape[:2]
+        frame = Frame(
+            image_bgr=np.ascontiguousarray(gf.image[:, :, ::-1]),
+            time_s=self.clock(),
+            view=View.GROUND,
+            pose=CameraPose(
+                east_m=gf.e_m,
+                north_m=gf.n_m,
+                up_m=gf.camera_height_m,
+                yaw_deg=gf.heading_deg,
+                pitch_deg=gf.camera_pitch_deg,
+            ),
+            intrinsics=CameraIntrinsics(
+                fx_px=k.fx_px, fy_px=k.fy_px, cx_px=k.cx_px, cy_px=k.cy_px, width_px=w, height_px=h
+            ),
+            frame_id=f"g{len(self._ground_frames_at):04d}",
+        )
+        self.events.emit(
+            "frame",
+            robot=self.ugv.robot_id,
+            frame_id=frame.frame_id,
+            task_id=task_id,
+            pose=[
+                round(gf.e_m, 2),
+                round(gf.n_m, 2),
+                round(gf.camera_height_m, 2),
+                round(gf.heading_deg, 1),
+            ],
+        )
+        res = self.pipeline.process(frame, robot_id=self.ugv.robot_id, time_s=self.clock())
+        return self._after_frame(res)
+
+    # ---------------------------------------------------------------- REPLAN
+    def _progress(self) -> list[RobotProgress]:
+        out = []
+        assert self.plan is not None
+        for r in self.plan.problem.robots:
+            if r.robot_id == self.uav.robot_id:
+                pos = self.pose.position if self.pose else None
+                en = (
+                    (pos.e_m, pos.n_m) if pos is not None and pos.e_m is not None else r.position_en
+                )
+            else:
+                gs = self.ground_status
+                en = (gs.e_m, gs.n_m) if gs is not None and gs.e_m is not None else r.position_en
+            cur = self._current_task(r.robot_id)
+            visited = frozenset(
+                self.visited.get(r.robot_id, set()) & {t.task_id for t in self.plan.problem.tasks}
+            )
+            if cur in visited:
+                cur = None
+            out.append(
+                RobotProgress(
+                    robot_id=r.robot_id, position_en=en, visited=visited, current_task_id=cur
+                )
+            )
+        return out
+
+    async def _replan(self) -> None:
+        assert self.plan is not None
+        self._fire(Trigger.REPLAN_NEEDED)
+        t0 = time.perf_counter()
+        new = list(self.pending_tasks)
+        removed = [
+            t for t in self.pending_removed if t in {x.task_id for x in self.plan.problem.tasks}
+        ]
+        self.pending_tasks.clear()
+        self.pending_removed.clear()
+        progress = self._progress()
+        drone_cur = self._current_task(self.uav.robot_id)
+        trim = None
+        if drone_cur is not None and self.mission is not None and self.progress is not None:
+            vp = self.mission[self.progress.current_seq].viewpoint_index
+            trim = (drone_cur, vp if vp is not None else 0)
+        try:
+            plan = await asyncio.to_thread(
+                replan, self.plan, progress, new_tasks=new, removed=removed
+            )
+        except PlanningError as exc:
+            self.events.emit("plan_error", error=str(exc))
+            raise Abort(Trigger.FATAL, f"re-planning failed: {exc}") from exc
+        latency = time.perf_counter() - t0
+        self._record_plan(plan, latency_s=latency)
+        self.last_replan_s = self.clock()
+        await self._dispatch(plan, first=False, trim=trim)
+        self.events.emit(
+            "replan_done",
+            revision=plan.revision,
+            latency_ms=round(latency * 1e3, 1),
+            added=[t.task_id for t in new],
+            removed=removed,
+        )
+        self._fire(Trigger.REPLANNED)
+
+    async def _degrade_ground(self) -> None:
+        """The ground agent stayed unreachable: the drone takes what it can."""
+        assert self.plan is not None and self.ugv is not None
+        self.ground_degraded = True
+        self.events.emit("ground_lost", robot=self.ugv.robot_id, after_s=self.params.ground_retry_s)
+        self._fire(Trigger.GROUND_LOST)
+        done = set().union(*self.visited.values()) if self.visited else set()
+        keep = [
+            t
+            for t in (*self.plan.problem.tasks, *self.pending_tasks)
+            if t.task_id not in done and RobotKind.AERIAL in t.allowed_kinds
+        ]
+        lost = [
+            t.task_id
+            for t in (*self.plan.problem.tasks, *self.pending_tasks)
+            if t.task_id not in done and RobotKind.AERIAL not in t.allowed_kinds
+        ]
+        self.pending_tasks.clear()
+        for tid in lost:
+            if tid not in self.summary.unresolved_tasks:
+                self.summary.unresolved_tasks.append(tid)
+        for r in self.ledger.open_requests():
+            r.status = RequestStatus.UNRESOLVED
+            self.events.emit(
+                "request_resolved", ref=r.request_id, detail="unresolved: ground robot lost"
+            )
+        drone_cur = self._current_task(self.uav.robot_id)
+        trim = None
+        if drone_cur is not None and self.mission is not None and self.progress is not None:
+            vp = self.mission[self.progress.current_seq].viewpoint_index
+            trim = (drone_cur, vp if vp is not None else 0)
+        robots = tuple(r for r in self._robots() if r.kind is RobotKind.AERIAL)
+        committed = {self.uav.robot_id: drone_cur} if drone_cur in {t.task_id for t in keep} else {}
+        t0 = time.perf_counter()
+        problem = Problem(
+            tasks=tuple(keep),
+            robots=robots,
+            site=self.site,
+            objective=Objective(makespan_weight_per_s=self.params.makespan_weight_per_s),
+            committed=committed,
+        )
+        plan = await asyncio.to_thread(
+            solve,
+            problem,
+            SolveParams(seed=self.params.seed, time_limit_s=self.params.solve_time_limit_s),
+        )
+        plan = replace(plan, revision=self.plan.revision + 1)
+        self.visited = {self.uav.robot_id: set(self.visited.get(self.uav.robot_id, set()))}
+        self.visited.setdefault("lost", set()).update(lost)
+        self._record_plan(plan, latency_s=time.perf_counter() - t0)
+        self.events.emit("degraded", unresolved=lost, drone_takes=[t.task_id for t in keep])
+        await self._dispatch(plan, first=False, trim=trim)
+        self._fire(Trigger.REPLANNED)
+
+    # ---------------------------------------------------------------- RETURN / ABORT
+    async def _return_home(self) -> None:
+        if self.machine.state is not State.RETURN:
+            return
+        self.flying_mission = False
+        try:
+            await self.drone.return_to_launch()
+            self.events.emit("command", robot=self.uav.robot_id, command="return_to_launch")
+        except LinkError as exc:
+            raise Abort(Trigger.FATAL, f"return to launch refused: {exc}") from exc
+        await self._ground_hold()
+        timeout = self.clock.real_s(600.0) + 30.0
+        await self._wait(
+            lambda: self.landed is LandedState.ON_GROUND, timeout_s=timeout, what="landing"
+        )
+        self.events.emit("landed", robot=self.uav.robot_id)
+        self._fire(Trigger.LANDED)
+
+    async def _ground_hold(self) -> None:
+        if self.ground is None or self.ugv is None:
+            return
+        try:
+            st = await self.ground.hold()
+            self.events.emit(
+                "command", robot=self.ugv.robot_id, command="hold", state=st.state.value
+            )
+        except LinkError as exc:
+            self.events.emit(
+                "command", robot=self.ugv.robot_id, command="hold", ok=False, error=str(exc)
+            )
+
+    async def _abort(self, trigger: Trigger, reason: str) -> None:
+        self.flying_mission = False
+        if self.machine.done:
+            return
+        with contextlib.suppress(Exception):
+            self._fire(trigger, reason=reason)
+        self.events.emit("abort", trigger=trigger.value, reason=reason)
+        if trigger is not Trigger.DRONE_LOST:
+            try:
+                await asyncio.wait_for(self.drone.return_to_launch(), 5.0)
+                self.events.emit("command", robot=self.uav.robot_id, command="return_to_launch")
+            except Exception as exc:  # the link may be what failed
+                self.events.emit(
+                    "command",
+                    robot=self.uav.robot_id,
+                    command="return_to_launch",
+                    ok=False,
+                    error=str(exc),
+                )
+        try:
+            await asyncio.wait_for(self._ground_hold(), 5.0)
+        except Exception as exc:
+            self.events.emit("command", command="hold", ok=False, error=str(exc))
+
+
+def _first_flown(m: AerialMission, index: int) -> set[int]:
+    """Indices the vehicle may report right after being set to ``index``: the index
+    itself, or — PX4 runs DO items (ROI) at once — the first flown item after it."""
+    nxt = next((s for s in m.reported_indices if s >= index), index)
+    return {index, nxt}
+
+
+def planned_occlusions(runner: MissionRunner) -> list[PlannedOcclusion]:
+    """The run's locked occlusion tracks with the robot kinds that visited them."""
+    kind_of = {r.robot_id: r.kind.value for r in runner.spec.robots}
+    visited_by: dict[str, set[str]] = {}
+    for v in runner.summary.visits:
+        visited_by.setdefault(v.task_id, set()).add(kind_of.get(v.robot_id, v.robot_id))
+    out = []
+    for t in runner.occlusions.locked():
+        kinds: set[str] = set()
+        for tid in runner.task_of_occlusion.get(t.occlusion_id, []):
+            kinds |= visited_by.get(tid, set())
+        out.append(
+            PlannedOcclusion(
+                occlusion_id=t.occlusion_id,
+                footprint=t.footprint,
+                label=t.label,
+                visited_by=frozenset(kinds),
+            )
+        )
+    return out
+
+
+def _trimmed(route: RobotRoute, task_id: str, first_viewpoint: int) -> RobotRoute:
+    """The route with its first stop (``task_id``, already being flown) cut to the
+    viewpoints not yet reached, and no detour (the drone is already there)."""
+    if not route.stops or route.stops[0].task_id != task_id or first_viewpoint <= 0:
+        return route
+    s = route.stops[0]
+    vps = s.viewpoints[first_viewpoint:] or s.viewpoints[-1:]
+    return replace(route, stops=(replace(s, viewpoints=vps, approach_en=()), *route.stops[1:]))

@@ -1,0 +1,248 @@
+"""Person sightings, certified finds and active-perception requests.
+
+Every person-detector output, georeferenced to an ENU ground point and decided by the
+detection certifier, goes through :meth:`SightingLedger.observe`:
+
+* a *certified* ``person`` is a find (merged with a find within ``merge_radius_m``) and
+  resolves any open request near it;
+* an *abstention* whose prediction set holds ``person`` (or whose top label is
+  ``person``) raises an active-perception request — the ground robot is sent for a
+  closer look — unless a find or an open request already covers that spot;
+* a *certified* non-person seen by the ground robot near an open request resolves it
+  as clear ("certified post", …).
+
+When the ground robot has stood at a request's viewpoint and nothing settled it,
+:meth:`SightingLedger.visited` counts an attempt; after ``max_attempts`` the request is
+closed as unresolved (reported, never silently dropped).
+
+Pure: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+from mission.decisions import Decision
+
+__all__ = [
+    "ActiveRequest",
+    "Find",
+    "LedgerEvent",
+    "RequestStatus",
+    "SightingLedger",
+    "SightingObservation",
+]
+
+PERSON = "person"
+
+
+class RequestStatus(enum.Enum):
+    OPEN = "open"  # raised, waiting for the ground robot
+    FOUND = "found"  # a certified person settled it
+    CLEAR = "clear"  # a certified non-person settled it
+    UNRESOLVED = "unresolved"  # attempts used up without a certified answer
+
+
+@dataclass(frozen=True, kw_only=True)
+class SightingObservation:
+    """One detection, georeferenced and decided."""
+
+    point_en: tuple[float, float]
+    decision: Decision
+    robot_id: str
+    view: str  # "aerial" | "ground"
+    frame_id: str
+    time_s: float
+    camera_en: tuple[float, float]
+
+    @property
+    def distance_m(self) -> float:
+        return math.dist(self.point_en, self.camera_en)
+
+
+@dataclass(kw_only=True)
+class Find:
+    """A certified person."""
+
+    find_id: str
+    point_en: tuple[float, float]
+    first: SightingObservation
+    observations: list[SightingObservation] = field(default_factory=list)
+
+
+@dataclass(kw_only=True)
+class ActiveRequest:
+    """An uncertain sighting the ground robot must look at more closely."""
+
+    request_id: str
+    point_en: tuple[float, float]
+    raised_by: SightingObservation
+    status: RequestStatus = RequestStatus.OPEN
+    attempts: int = 0
+    resolved_by: SightingObservation | None = None
+    observations: list[SightingObservation] = field(default_factory=list)
+
+    @property
+    def open(self) -> bool:
+        return self.status is RequestStatus.OPEN
+
+    @property
+    def task_request_id(self) -> str:
+        """The id the planner's node uses (changes per attempt, so a re-visit is new)."""
+        return self.request_id if self.attempts == 0 else f"{self.request_id}.{self.attempts}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class LedgerEvent:
+    """What an observation changed: ``kind`` is ``find``, ``find_seen``,
+    ``request``, ``request_seen``, ``resolved``, ``ignored``."""
+
+    kind: str
+    ref: str | None
+    detail: str
+
+
+class SightingLedger:
+    """Finds and requests across the mission.
+
+    Parameters
+    ----------
+    merge_radius_m
+        Sightings this close are the same person (or request).
+    resolve_radius_m
+        A certified answer this close to a request settles it.
+    max_attempts
+        Ground visits a request gets before it is closed as unresolved.
+    """
+
+    def __init__(
+        self, *, merge_radius_m: float = 2.5, resolve_radius_m: float = 3.0, max_attempts: int = 2
+    ) -> None:
+        self.merge_radius_m = merge_radius_m
+        self.resolve_radius_m = resolve_radius_m
+        self.max_attempts = max_attempts
+        self.finds: dict[str, Find] = {}
+        self.requests: dict[str, ActiveRequest] = {}
+        self._next_find = 1
+        self._next_request = 1
+
+    # -- queries --------------------------------------------------------------------
+    def open_requests(self) -> list[ActiveRequest]:
+        return [r for r in self.requests.values() if r.open]
+
+    def _near_find(self, p: tuple[float, float]) -> Find | None:
+        best = None
+        for f in self.finds.values():
+            d = math.dist(p, f.point_en)
+            if d <= self.merge_radius_m and (best is None or d < best[0]):
+                best = (d, f)
+        return None if best is None else best[1]
+
+    def _near_open_request(self, p: tuple[float, float], radius: float) -> ActiveRequest | None:
+        best = None
+        for r in self.open_requests():
+            d = math.dist(p, r.point_en)
+            if d <= radius and (best is None or d < best[0]):
+                best = (d, r)
+        return None if best is None else best[1]
+
+    def request_by_task_id(self, task_request_id: str) -> ActiveRequest | None:
+        for r in self.requests.values():
+            if r.task_request_id == task_request_id:
+                return r
+        return None
+
+    # -- updates --------------------------------------------------------------------
+    def observe(self, obs: SightingObservation) -> list[LedgerEvent]:
+        d = obs.decision
+        out: list[LedgerEvent] = []
+        if d.label == PERSON:
+            find = self._near_find(obs.point_en)
+            if find is None:
+                fid = f"p{self._next_find}"
+                self._next_find += 1
+                find = Find(find_id=fid, point_en=obs.point_en, first=obs, observations=[obs])
+                self.finds[fid] = find
+                out.append(LedgerEvent(kind="find", ref=fid, detail=f"certified by {obs.robot_id}"))
+            else:
+                find.observations.append(obs)
+                out.append(LedgerEvent(kind="find_seen", ref=find.find_id, detail=obs.robot_id))
+            while (req := self._near_open_request(obs.point_en, self.resolve_radius_m)) is not None:
+                req.status = RequestStatus.FOUND
+                req.resolved_by = obs
+                req.observations.append(obs)
+                out.append(
+                    LedgerEvent(
+                        kind="resolved",
+                        ref=req.request_id,
+                        detail=f"found: certified person by {obs.robot_id} ({find.find_id})",
+                    )
+                )
+            return out
+        if d.label is not None:
+            # A certified non-person: settles a request only if the ground robot saw it.
+            req = self._near_open_request(obs.point_en, self.resolve_radius_m)
+            if req is not None and obs.view == "ground":
+                req.status = RequestStatus.CLEAR
+                req.resolved_by = obs
+                req.observations.append(obs)
+                out.append(
+                    LedgerEvent(
+                        kind="resolved", ref=req.request_id, detail=f"clear: certified {d.label}"
+                    )
+                )
+            else:
+                out.append(LedgerEvent(kind="ignored", ref=None, detail=f"certified {d.label}"))
+            return out
+        # Abstained.
+        if PERSON not in d.prediction_set and d.top_label != PERSON:
+            out.append(
+                LedgerEvent(kind="ignored", ref=None, detail=f"set {list(d.prediction_set)}")
+            )
+            return out
+        if self._near_find(obs.point_en) is not None:
+            out.append(LedgerEvent(kind="ignored", ref=None, detail="near a certified find"))
+            return out
+        req = self._near_open_request(obs.point_en, self.merge_radius_m)
+        if req is not None:
+            req.observations.append(obs)
+            out.append(LedgerEvent(kind="request_seen", ref=req.request_id, detail=obs.robot_id))
+            return out
+        rid = f"r{self._next_request}"
+        self._next_request += 1
+        self.requests[rid] = ActiveRequest(
+            request_id=rid, point_en=obs.point_en, raised_by=obs, observations=[obs]
+        )
+        out.append(
+            LedgerEvent(
+                kind="request",
+                ref=rid,
+                detail=f"abstained ({obs.view}): set {list(d.prediction_set)}, "
+                f"confidence {d.confidence:.2f}",
+            )
+        )
+        return out
+
+    def visited(self, request_id: str) -> LedgerEvent | None:
+        """The ground robot has looked from the request's viewpoint.
+
+        Returns the resulting event when the request is still open afterwards: another
+        attempt (``request``, the planner gets a new node) or ``resolved`` as
+        unresolved when the attempts are used up; ``None`` if it was already settled.
+        """
+        req = self.requests[request_id]
+        if not req.open:
+            return None
+        req.attempts += 1
+        if req.attempts >= self.max_attempts:
+            req.status = RequestStatus.UNRESOLVED
+            return LedgerEvent(
+                kind="resolved",
+                ref=request_id,
+                detail=f"unresolved after {req.attempts} ground visits",
+            )
+        return LedgerEvent(
+            kind="request", ref=request_id, detail=f"attempt {req.attempts + 1} (closer look)"
+        )

@@ -1,0 +1,82 @@
+"""Finds and active-perception requests from decided detections."""
+
+from __future__ import annotations
+
+from mission.decisions import Decision, DecisionKind
+from mission.sightings import RequestStatus, SightingLedger, SightingObservation
+
+
+def decision(label, top="person", pset=("person",), conf=0.9) -> Decision:
+    kind = DecisionKind.CERTIFIED if label is not None else DecisionKind.ABSTAINED
+    return Decision(
+        kind=kind, label=label, top_label=top, prediction_set=pset, confidence=conf, guarantee={}
+    )
+
+
+def sight(p, d, view="aerial", robot="uav") -> SightingObservation:
+    return SightingObservation(
+        point_en=p,
+        decision=d,
+        robot_id=robot,
+        view=view,
+        frame_id="f",
+        time_s=0.0,
+        camera_en=(0.0, 0.0),
+    )
+
+
+def test_an_abstained_person_raises_one_request_and_a_ground_certification_resolves_it() -> None:
+    led = SightingLedger()
+    evs = led.observe(sight((10, 5), decision(None, pset=("person", "distractor"), conf=0.5)))
+    assert [e.kind for e in evs] == ["request"]
+    rid = evs[0].ref
+    # the same spot seen again: no second request
+    assert led.observe(sight((11, 5.5), decision(None, conf=0.55)))[0].kind == "request_seen"
+    assert len(led.requests) == 1
+    evs = led.observe(
+        sight((10.4, 5.2), decision("person", conf=0.97), view="ground", robot="spot")
+    )
+    assert [e.kind for e in evs] == ["find", "resolved"]
+    req = led.requests[rid]
+    assert req.status is RequestStatus.FOUND and req.resolved_by.robot_id == "spot"
+    assert not led.open_requests() and len(led.finds) == 1
+
+
+def test_a_certified_non_person_from_the_ground_clears_a_request() -> None:
+    led = SightingLedger()
+    rid = led.observe(sight((0, 0), decision(None, conf=0.4)))[0].ref
+    led.observe(
+        sight(
+            (0.5, 0), decision("distractor", top="distractor", pset=("distractor",)), view="aerial"
+        )
+    )
+    assert led.requests[rid].open  # the drone's view does not settle it
+    evs = led.observe(
+        sight(
+            (0.5, 0),
+            decision("distractor", top="distractor", pset=("distractor",)),
+            view="ground",
+            robot="spot",
+        )
+    )
+    assert evs[0].kind == "resolved" and led.requests[rid].status is RequestStatus.CLEAR
+
+
+def test_visits_without_an_answer_retry_then_close_unresolved() -> None:
+    led = SightingLedger(max_attempts=2)
+    rid = led.observe(sight((0, 0), decision(None, conf=0.4)))[0].ref
+    first = led.requests[rid].task_request_id
+    ev = led.visited(rid)
+    assert ev.kind == "request" and led.requests[rid].open
+    assert led.requests[rid].task_request_id != first  # the re-visit is a new planner node
+    ev = led.visited(rid)
+    assert ev.kind == "resolved" and led.requests[rid].status is RequestStatus.UNRESOLVED
+    assert led.visited(rid) is None
+
+
+def test_sightings_that_cannot_be_people_are_ignored() -> None:
+    led = SightingLedger()
+    evs = led.observe(sight((0, 0), decision(None, top="distractor", pset=("distractor",))))
+    assert evs[0].kind == "ignored" and not led.requests
+    led.observe(sight((0, 0), decision("person")))
+    assert led.observe(sight((1, 0), decision(None, conf=0.4)))[0].detail == "near a certified find"
