@@ -19,8 +19,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[dev]"
 	touch $(STAMP)
 
+# The main job on the embedded default: the construction-site mission flown on the
+# simulated world (PX4-compatible vehicle over UDP, quadruped agent over HTTP) at 20x.
 demo: $(STAMP)
 	$(VENV)/bin/coglance validate missions/*/
+	$(VENV)/bin/coglance run missions/construction-site --speedup 20
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -25,6 +25,7 @@ __all__ = [
     "FINAL_STATES",
     "GUARDS",
     "TRANSITIONS",
+    "Abort",
     "Situation",
     "State",
     "Trigger",
@@ -60,6 +61,15 @@ class Trigger(enum.Enum):
     FENCE_BREACH = "fence_breach"
     OPERATOR_STOP = "operator_stop"
     FATAL = "fatal"
+
+
+class Abort(Exception):
+    """Leave the state flow for ABORT through ``trigger`` (raised by the runner's checks)."""
+
+    def __init__(self, trigger: Trigger, reason: str) -> None:
+        self.trigger = trigger
+        self.reason = reason
+        super().__init__(reason)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -42,8 +42,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from coglance.errors import CoGlanceError, LinkError, PlanningError
-from fleet.drone_types import CameraPose as DroneCameraPose
-from fleet.drone_types import DroneLink, FlightMode, LandedState, MissionProgress, MissionStatus
+from fleet.drone_types import DroneLink, LandedState, MissionStatus
 from fleet.ground import GroundRoute, WaypointKind, ground_route
 from fleet.ground_api import RobotState
 from fleet.ground_link import GroundLink, GroundStatus
@@ -60,7 +59,9 @@ from fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
 from fleet.routing_costs import Site
 from fleet.routing_params import SolveParams
 from fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, Task, build_tasks
-from mission.controller import Situation, State, Trigger, new_machine
+from mission.clock import MissionClock
+from mission.controller import Abort, Situation, State, Trigger, new_machine
+from mission.drone_watch import DroneWatch
 from mission.events import EventLog
 from mission.occlusion_map import FusionParams, OcclusionMap
 from mission.pipeline import FrameResult, Pipeline
@@ -91,21 +92,6 @@ class AerialCamera(Protocol):
     """
 
     async def capture(self, pose: CameraPose, *, time_s: float) -> Frame: ...
-
-
-class MissionClock:
-    """Mission seconds: wall time since start × the simulation speed-up (1 on robots)."""
-
-    def __init__(self, speedup: float = 1.0, *, monotonic: Callable[[], float] = time.monotonic):
-        self.speedup = float(speedup)
-        self._monotonic = monotonic
-        self._t0 = monotonic()
-
-    def __call__(self) -> float:
-        return (self._monotonic() - self._t0) * self.speedup
-
-    def real_s(self, mission_s: float) -> float:
-        return mission_s / self.speedup
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -149,15 +135,6 @@ class RunParams:
     fence_margin_m: float = 0.5
     battery_reserve: float = 0.25
     seed: int = 0
-
-
-class Abort(Exception):
-    """Internal: leave the state flow for ABORT."""
-
-    def __init__(self, trigger: Trigger, reason: str) -> None:
-        self.trigger = trigger
-        self.reason = reason
-        super().__init__(reason)
 
 
 @dataclass(kw_only=True)
@@ -251,19 +228,21 @@ class MissionRunner:
         self.summary = RunSummary(final_state=State.PREFLIGHT, reason="")
         self.site = Site(fence=spec.geofence, obstacles=spec.obstacles)
         # live robot state
-        self.pose: DroneCameraPose | None = None
-        self.pose_wall: float | None = None
-        self.progress: MissionProgress | None = None
-        self.landed: LandedState = LandedState.UNKNOWN
-        self.mode: FlightMode = FlightMode.UNKNOWN
-        self.flying_mission = False  # set while the drone should be in mission mode
+        self.watch = DroneWatch(
+            drone,
+            robot_id=self.uav.robot_id,
+            fence=spec.geofence,
+            events=events,
+            clock=clock,
+            timeout_s=self.params.drone_timeout_s,
+            fence_margin_m=self.params.fence_margin_m,
+        )
         self.takeoff_s: float | None = None
         self.ground_status: GroundStatus | None = None
         self.ground_fail_since: float | None = None
         self.ground_degraded = self.ugv is None or ground is None
         # plan state
         self.plan: Plan | None = None
-        self.mission: AerialMission | None = None
         self.route: GroundRoute | None = None
         self.visited: dict[str, set[str]] = {}
         self.task_of_occlusion: dict[str, list[str]] = {}
@@ -271,10 +250,8 @@ class MissionRunner:
         self.pending_removed: list[str] = []
         self.request_task: dict[str, str] = {}  # task_id -> request id
         self.last_replan_s = -math.inf
-        self._reached_done = -1
         self._frames_at: set[tuple[int, int]] = set()  # (mission revision, seq)
         self._ground_frames_at: set[tuple[int, int]] = set()  # (route revision, index)
-        self._bg: list[asyncio.Task[Any]] = []
         self._survey_frames: list[Frame] = []
 
     # ------------------------------------------------------------------ bookkeeping
@@ -284,12 +261,12 @@ class MissionRunner:
             done = set().union(*self.visited.values()) if self.visited else set()
             open_tasks = len(self.plan.served - done)
         base = dict(
-            drone_healthy=self.pose is not None,
+            drone_healthy=self.watch.pose is not None,
             ground_reachable=self.ground_status is not None,
             ground_degraded=self.ground_degraded,
             open_tasks=open_tasks + len(self.pending_tasks),
             open_requests=len(self.ledger.open_requests()),
-            drone_landed=self.landed is LandedState.ON_GROUND,
+            drone_landed=self.watch.landed is LandedState.ON_GROUND,
         )
         base.update(kw)
         return Situation(**base)
@@ -312,8 +289,12 @@ class MissionRunner:
                 "t_s": self.clock(),
                 "state": self.machine.state.value,
                 "drone": None
-                if self.pose is None
-                else (self.pose.position.e_m, self.pose.position.n_m, self.pose.position.alt_rel_m),
+                if self.watch.pose is None
+                else (
+                    self.watch.pose.position.e_m,
+                    self.watch.pose.position.n_m,
+                    self.watch.pose.position.alt_rel_m,
+                ),
                 "ground": None if gs is None else (gs.e_m, gs.n_m, gs.state.value),
                 "tasks_left": len(served - done),
                 "requests_open": len(self.ledger.open_requests()),
@@ -321,89 +302,6 @@ class MissionRunner:
                 "note": note,
             }
         )
-
-    # ---------------------------------------------------------------- background
-    async def _watch_pose(self) -> None:
-        async for p in self.drone.camera_poses():
-            self.pose = p
-            self.pose_wall = time.monotonic()
-            pos = p.position
-            if pos.e_m is not None and pos.n_m is not None:
-                tr = self.summary.drone_track
-                if not tr or math.dist(tr[-1][1:], (pos.e_m, pos.n_m)) > 0.5:
-                    tr.append((self.clock(), pos.e_m, pos.n_m))
-
-    async def _watch_progress(self) -> None:
-        async for p in self.drone.mission_progress():
-            self.progress = p
-
-    async def _watch_mode(self) -> None:
-        async for m in self.drone.flight_modes():
-            if m is not self.mode:
-                self.events.emit("flight_mode", robot=self.uav.robot_id, mode=m.value)
-            self.mode = m
-
-    async def _watch_landed(self) -> None:
-        async for s in self.drone.landed_states():
-            self.landed = s
-
-    async def _watch_texts(self) -> None:
-        async for t in self.drone.status_texts():
-            self.events.emit("vehicle_text", severity=t.severity, text=t.text)
-
-    def _start_watchers(self) -> None:
-        for coro in (
-            self._watch_pose,
-            self._watch_progress,
-            self._watch_landed,
-            self._watch_texts,
-            self._watch_mode,
-        ):
-            self._bg.append(asyncio.ensure_future(coro()))
-
-    async def _stop_watchers(self) -> None:
-        for t in self._bg:
-            t.cancel()
-        for t in self._bg:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
-        self._bg.clear()
-
-    def _check_drone(self) -> None:
-        """Abort on a lost link or a fence breach (called from every wait loop)."""
-        if (
-            self.pose_wall is not None
-            and time.monotonic() - self.pose_wall > self.params.drone_timeout_s
-        ):
-            raise Abort(
-                Trigger.DRONE_LOST,
-                f"no telemetry from {self.uav.robot_id} for "
-                f"{time.monotonic() - self.pose_wall:.1f} s "
-                f"(limit {self.params.drone_timeout_s} s)",
-            )
-        if self.flying_mission and self.mode in (FlightMode.RETURN_TO_LAUNCH, FlightMode.LAND):
-            raise Abort(
-                Trigger.FATAL,
-                f"{self.uav.robot_id} left the mission by itself ({self.mode.value}; see the "
-                "vehicle's messages, e.g. a battery failsafe)",
-            )
-        if self.pose is not None and self.pose.position.e_m is not None:
-            pos = self.pose.position
-            d = self.spec.geofence.distance_to_boundary((pos.e_m, pos.n_m))
-            if d < -self.params.fence_margin_m:
-                raise Abort(
-                    Trigger.FENCE_BREACH,
-                    f"{self.uav.robot_id} at ({pos.e_m:.1f} E, {pos.n_m:.1f} N) is {-d:.1f} m "
-                    "outside the geofence",
-                )
-
-    async def _wait(self, pred: Callable[[], bool], *, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not pred():
-            self._check_drone()
-            if time.monotonic() > deadline:
-                raise Abort(Trigger.FATAL, f"timed out after {timeout_s:.0f} s waiting for {what}")
-            await asyncio.sleep(self.params.poll_s)
 
     # ---------------------------------------------------------------- the run
     async def run(self) -> RunSummary:
@@ -427,7 +325,8 @@ class MissionRunner:
             reason = f"{type(exc).__name__}: {exc}"
             await self._abort(Trigger.FATAL, reason)
         finally:
-            await self._stop_watchers()
+            await self.watch.stop()
+        self.summary.drone_track = self.watch.track
         self.summary.final_state = self.machine.state
         self.summary.reason = reason
         self.summary.mission_time_s = self.clock()
@@ -450,8 +349,13 @@ class MissionRunner:
             await self.drone.wait_healthy(timeout_s=30.0)
         except LinkError as exc:
             raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
-        self._start_watchers()
-        await self._wait(lambda: self.pose is not None, timeout_s=15, what="drone telemetry")
+        self.watch.start()
+        await self.watch.wait(
+            lambda: self.watch.pose is not None,
+            timeout_s=15,
+            what="drone telemetry",
+            poll_s=self.params.poll_s,
+        )
         self.events.emit("link", robot=self.uav.robot_id, url=self.drone_url, healthy=True)
         if self.ground is not None:
             try:
@@ -471,7 +375,7 @@ class MissionRunner:
                 )
                 self.ground_degraded = True
         inside = True
-        pos = self.pose.position if self.pose else None
+        pos = self.watch.pose.position if self.watch.pose else None
         if pos is None or pos.e_m is None or not spec.geofence.contains((pos.e_m, pos.n_m)):
             inside = False
         gs = self.ground_status
@@ -517,11 +421,11 @@ class MissionRunner:
         timeout = self.clock.real_s(len(frames_wanted) * 60.0) + 60.0
         deadline = time.monotonic() + timeout
         while True:
-            self._check_drone()
-            for seq in self._newly_reached():
+            self.watch.check()
+            for seq in self.watch.newly_reached():
                 if seq in frames_wanted:
                     self._survey_frames.append(await self._aerial_frame(seq))
-            if self._reached_done >= last:
+            if self.watch.reached_done >= last:
                 break
             if time.monotonic() > deadline:
                 raise Abort(Trigger.FATAL, f"survey did not finish within {timeout:.0f} s")
@@ -547,48 +451,27 @@ class MissionRunner:
             valid_s=round(rep.valid_s, 3),
             revision=m.revision,
         )
-        self.mission = m
-        self._reached_done = first_index - 1
         self.summary.aerial_missions.append(m)
         await self.drone.start_mission(first_index)
-        self.flying_mission = True
+        self.watch.flying(m, first_index=first_index)
         self.events.emit(
             "command", robot=self.uav.robot_id, command="mission_start", index=first_index
         )
 
-    def _newly_reached(self) -> list[int]:
-        """Reported items reached since the last call, in order (current mission)."""
-        p = self.progress
-        if p is None or self.mission is None or p.reached_seq is None:
-            return []
-        if (
-            p.mission_id is not None
-            and self.mission is not None
-            and p.total is not None
-            and p.total != len(self.mission)
-        ):
-            return []
-        r = p.reached_seq
-        if r <= self._reached_done:
-            return []
-        reported = [s for s in self.mission.reported_indices if self._reached_done < s <= r]
-        self._reached_done = r
-        return reported
-
     async def _aerial_frame(self, seq: int) -> Frame:
-        assert self.pose is not None and self.mission is not None
-        pos = self.pose.position
+        assert self.watch.pose is not None and self.watch.mission is not None
+        pos = self.watch.pose.position
         pose = CameraPose(
             east_m=float(pos.e_m or 0.0),
             north_m=float(pos.n_m or 0.0),
             up_m=float(pos.alt_rel_m),
-            yaw_deg=float(self.pose.yaw_deg),
-            pitch_deg=float(self.pose.pitch_deg),
+            yaw_deg=float(self.watch.pose.yaw_deg),
+            pitch_deg=float(self.watch.pose.pitch_deg),
         )
         frame = await self.camera.capture(pose, time_s=self.clock())
         if frame.pose is not None:
             pose = frame.pose
-        it = self.mission[seq]
+        it = self.watch.mission[seq]
         self.events.emit(
             "frame",
             robot=self.uav.robot_id,
@@ -689,7 +572,7 @@ class MissionRunner:
     def _robots(self) -> list[Robot]:
         out = []
         uav = self.uav
-        pos = self.pose.position if self.pose else None
+        pos = self.watch.pose.position if self.watch.pose else None
         en = (pos.e_m, pos.n_m) if pos is not None and pos.e_m is not None else uav.start_en
         out.append(
             Robot(
@@ -833,9 +716,9 @@ class MissionRunner:
             validate_mission(m, fence=self.spec.geofence, frame=self.spec.frame)
             flying_mission = (
                 not first
-                and self.progress is not None
-                and self.progress.status in (MissionStatus.ACTIVE, MissionStatus.PAUSED)
-                and self._drone_busy()
+                and self.watch.progress is not None
+                and self.watch.progress.status in (MissionStatus.ACTIVE, MissionStatus.PAUSED)
+                and self.watch.busy()
             )
             if flying_mission:
                 await self._replace_in_flight(m)
@@ -846,16 +729,8 @@ class MissionRunner:
             if groute.stops:
                 await self._push_ground(groute)
 
-    def _drone_busy(self) -> bool:
-        """Whether the drone is still flying items of the current mission (not loitering at
-        its end)."""
-        if self.mission is None or self.progress is None:
-            return False
-        cur = self.progress.current_seq
-        return 0 <= cur < len(self.mission) and self.mission[cur].role is not ItemRole.LOITER
-
     async def _replace_in_flight(self, m: AerialMission) -> None:
-        before = self.progress.current_seq if self.progress else None
+        before = self.watch.progress.current_seq if self.watch.progress else None
         t0 = time.perf_counter()
         try:
             rep = await self.drone.replace_in_flight(m, 0)
@@ -869,14 +744,16 @@ class MissionRunner:
             )
             raise Abort(Trigger.FATAL, f"in-flight mission replacement failed: {exc}") from exc
         # the vehicle's own report is the truth: wait for it to show the intended item
-        await self._wait(
-            lambda: self.progress is not None and self.progress.mission_id == rep.mission_id,
+        await self.watch.wait(
+            lambda: (
+                self.watch.progress is not None and self.watch.progress.mission_id == rep.mission_id
+            ),
             timeout_s=10,
             what="the vehicle to report the replaced mission",
+            poll_s=self.params.poll_s,
         )
-        reported = self.progress.current_seq if self.progress else None
-        self.mission = m
-        self._reached_done = -1
+        reported = self.watch.progress.current_seq if self.watch.progress else None
+        self.watch.flying(m, first_index=0)
         self.summary.aerial_missions.append(m)
         info = {
             "robot": self.uav.robot_id,
@@ -932,9 +809,9 @@ class MissionRunner:
     async def _execute(self) -> None:
         start_s = self.clock()
         while True:
-            self._check_drone()
+            self.watch.check()
             changed = False
-            for seq in self._newly_reached():
+            for seq in self.watch.newly_reached():
                 changed |= await self._on_drone_reached(seq)
             changed |= await self._poll_ground()
             if (
@@ -950,7 +827,7 @@ class MissionRunner:
                     RobotState.COMPLETED,
                     RobotState.IDLE,
                 )
-                drone_idle = not self._drone_busy()
+                drone_idle = not self.watch.busy()
                 if due or ground_idle or drone_idle:
                     await self._replan()
                     continue
@@ -986,11 +863,11 @@ class MissionRunner:
         self.events.emit("visit", task_id=task_id, robot=robot_id, reason=reason)
 
     async def _on_drone_reached(self, seq: int) -> bool:
-        assert self.mission is not None
-        it = self.mission[seq]
+        assert self.watch.mission is not None
+        it = self.watch.mission[seq]
         if it.role is not ItemRole.SWEEP or it.task_id is None:
             return False
-        key = (self.mission.revision, seq)
+        key = (self.watch.mission.revision, seq)
         changed = False
         if key not in self._frames_at:
             self._frames_at.add(key)
@@ -1000,7 +877,7 @@ class MissionRunner:
         last_vp = max(
             (
                 x.viewpoint_index
-                for x in self.mission.items
+                for x in self.watch.mission.items
                 if x.task_id == it.task_id and x.role is ItemRole.SWEEP
             ),
             default=None,
@@ -1049,10 +926,13 @@ class MissionRunner:
 
     def _current_task(self, robot_id: str) -> str | None:
         if robot_id == self.uav.robot_id:
-            if self.mission is None or self.progress is None or not self._drone_busy():
-                return None
-            tid = self.mission[self.progress.current_seq].task_id
-            if tid is None or tid == SURVEY_TASK or tid in self.visited.get(robot_id, set()):
+            tid, _vp = self.watch.current_item()
+            if (
+                not self.watch.busy()
+                or tid is None
+                or tid == SURVEY_TASK
+                or tid in self.visited.get(robot_id, set())
+            ):
                 return None
             return tid
         gs = self.ground_status
@@ -1181,7 +1061,7 @@ class MissionRunner:
         assert self.plan is not None
         for r in self.plan.problem.robots:
             if r.robot_id == self.uav.robot_id:
-                pos = self.pose.position if self.pose else None
+                pos = self.watch.pose.position if self.watch.pose else None
                 en = (
                     (pos.e_m, pos.n_m) if pos is not None and pos.e_m is not None else r.position_en
                 )
@@ -1201,6 +1081,13 @@ class MissionRunner:
             )
         return out
 
+    def _drone_trim(self, drone_cur: str | None) -> tuple[str, int] | None:
+        """``(task, viewpoint)`` the drone is flying now: the new mission continues there."""
+        if drone_cur is None:
+            return None
+        _tid, vp = self.watch.current_item()
+        return (drone_cur, vp if vp is not None else 0)
+
     async def _replan(self) -> None:
         assert self.plan is not None
         self._fire(Trigger.REPLAN_NEEDED)
@@ -1213,10 +1100,7 @@ class MissionRunner:
         self.pending_removed.clear()
         progress = self._progress()
         drone_cur = self._current_task(self.uav.robot_id)
-        trim = None
-        if drone_cur is not None and self.mission is not None and self.progress is not None:
-            vp = self.mission[self.progress.current_seq].viewpoint_index
-            trim = (drone_cur, vp if vp is not None else 0)
+        trim = self._drone_trim(drone_cur)
         try:
             plan = await asyncio.to_thread(
                 replan, self.plan, progress, new_tasks=new, removed=removed
@@ -1264,10 +1148,7 @@ class MissionRunner:
                 "request_resolved", ref=r.request_id, detail="unresolved: ground robot lost"
             )
         drone_cur = self._current_task(self.uav.robot_id)
-        trim = None
-        if drone_cur is not None and self.mission is not None and self.progress is not None:
-            vp = self.mission[self.progress.current_seq].viewpoint_index
-            trim = (drone_cur, vp if vp is not None else 0)
+        trim = self._drone_trim(drone_cur)
         robots = tuple(r for r in self._robots() if r.kind is RobotKind.AERIAL)
         committed = {self.uav.robot_id: drone_cur} if drone_cur in {t.task_id for t in keep} else {}
         t0 = time.perf_counter()
@@ -1295,7 +1176,7 @@ class MissionRunner:
     async def _return_home(self) -> None:
         if self.machine.state is not State.RETURN:
             return
-        self.flying_mission = False
+        self.watch.flying_mission = False
         try:
             await self.drone.return_to_launch()
             self.events.emit("command", robot=self.uav.robot_id, command="return_to_launch")
@@ -1303,8 +1184,11 @@ class MissionRunner:
             raise Abort(Trigger.FATAL, f"return to launch refused: {exc}") from exc
         await self._ground_hold()
         timeout = self.clock.real_s(600.0) + 30.0
-        await self._wait(
-            lambda: self.landed is LandedState.ON_GROUND, timeout_s=timeout, what="landing"
+        await self.watch.wait(
+            lambda: self.watch.landed is LandedState.ON_GROUND,
+            timeout_s=timeout,
+            what="landing",
+            poll_s=self.params.poll_s,
         )
         self.events.emit("landed", robot=self.uav.robot_id)
         self._fire(Trigger.LANDED)
@@ -1323,7 +1207,7 @@ class MissionRunner:
             )
 
     async def _abort(self, trigger: Trigger, reason: str) -> None:
-        self.flying_mission = False
+        self.watch.flying_mission = False
         if self.machine.done:
             return
         with contextlib.suppress(Exception):

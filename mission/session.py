@@ -158,7 +158,9 @@ def new_run_dir(root: Path, spec: MissionSpec, system: System) -> Path:
     return d
 
 
-async def _run(spec: MissionSpec, opts: RunOptions, run_dir: Path, on_status: Any) -> RunResult:
+async def _run(
+    spec: MissionSpec, opts: RunOptions, run_dir: Path, on_status: Any, hook: Any
+) -> RunResult:
     sim = None
     use_sim_drone = opts.drone_url is None and spec.aerial and spec.aerial[0].is_simulated
     use_sim_ground = opts.ground_url is None and spec.ground and spec.ground[0].is_simulated
@@ -182,6 +184,14 @@ async def _run(spec: MissionSpec, opts: RunOptions, run_dir: Path, on_status: An
             url = sim.ground_url if use_sim_ground else (opts.ground_url or spec.ground[0].link)
             token = sim.ground_token if use_sim_ground else opts.ground_token
             ground = GroundLink(url, token=token or "", frame=spec.frame)
+        status = on_status
+        if hook is not None:
+
+            def status(s: dict[str, Any]) -> None:
+                hook(s, sim)
+                if on_status is not None:
+                    on_status(s)
+
         runner = MissionRunner(
             spec,
             drone=drone,
@@ -192,7 +202,7 @@ async def _run(spec: MissionSpec, opts: RunOptions, run_dir: Path, on_status: An
             events=events,
             clock=clock,
             params=opts.params,
-            on_status=on_status,
+            on_status=status,
         )
         try:
             summary = await runner.run()
@@ -220,8 +230,15 @@ async def _run(spec: MissionSpec, opts: RunOptions, run_dir: Path, on_status: An
             sim.stop()
 
 
-def run_mission(spec: MissionSpec, opts: RunOptions, *, on_status: Any = None) -> RunResult:
-    """Run one mission to its end and write ``runs/<id>/`` (see :mod:`mission.report`)."""
+def run_mission(
+    spec: MissionSpec, opts: RunOptions, *, on_status: Any = None, hook: Any = None
+) -> RunResult:
+    """Run one mission to its end and write ``runs/<id>/`` (see :mod:`mission.report`).
+
+    ``on_status`` gets the runner's status dicts (the live view); ``hook(status, sim)``
+    too, with the embedded simulation (``None`` on real robots) — fault-injection tests
+    use it to kill the ground agent, cut the drone's link or push it across the fence.
+    """
     run_dir = opts.run_dir or new_run_dir(opts.runs_root, spec, opts.system)
     run_dir.mkdir(parents=True, exist_ok=True)
-    return asyncio.run(_run(spec, opts, run_dir, on_status))
+    return asyncio.run(_run(spec, opts, run_dir, on_status, hook))

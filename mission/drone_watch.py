@@ -1,0 +1,205 @@
+"""What the controller knows of the drone right now, from its telemetry streams.
+
+:class:`DroneWatch` consumes the drone link's async streams in the background (camera
+pose, mission progress, flight mode, landed state, status texts) and keeps the latest
+of each; :meth:`DroneWatch.check` turns what they show into faults — a link silent for
+too long, a position outside the fence, the vehicle leaving its mission by itself (a
+battery failsafe) — and :meth:`DroneWatch.newly_reached` turns mission progress into
+the items reached since the last look.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+from fleet.drone_types import CameraPose as DroneCameraPose
+from fleet.drone_types import DroneLink, FlightMode, LandedState, MissionProgress, MissionStatus
+from fleet.geo import Geofence
+from fleet.mavlink_mission import AerialMission, ItemRole
+from mission.controller import Abort, Trigger
+from mission.events import EventLog
+
+__all__ = ["DroneWatch"]
+
+
+class DroneWatch:
+    """Latest drone telemetry and the faults it shows.
+
+    Parameters
+    ----------
+    drone
+        The connected link.
+    robot_id
+        For messages.
+    fence
+        The geofence (a position beyond it by ``fence_margin_m`` is a breach).
+    events
+        The run's event log (flight modes and vehicle texts are logged).
+    clock
+        Mission time (for the recorded track).
+    timeout_s
+        No pose for this long (wall time) is a lost link.
+    fence_margin_m
+        Tolerance outside the fence before it counts as a breach.
+    """
+
+    def __init__(
+        self,
+        drone: DroneLink,
+        *,
+        robot_id: str,
+        fence: Geofence,
+        events: EventLog,
+        clock: Callable[[], float],
+        timeout_s: float,
+        fence_margin_m: float,
+    ) -> None:
+        self.drone = drone
+        self.robot_id = robot_id
+        self.fence = fence
+        self.events = events
+        self.clock = clock
+        self.timeout_s = timeout_s
+        self.fence_margin_m = fence_margin_m
+        self.pose: DroneCameraPose | None = None
+        self.pose_wall: float | None = None
+        self.progress: MissionProgress | None = None
+        self.landed = LandedState.UNKNOWN
+        self.mode = FlightMode.UNKNOWN
+        #: Set while the drone should be flying a mission of ours (a self-chosen RTL
+        #: or landing meanwhile is a fault).
+        self.flying_mission = False
+        self.track: list[tuple[float, float, float]] = []
+        self.mission: AerialMission | None = None
+        self._reached_done = -1
+        self._tasks: list[asyncio.Task[Any]] = []
+
+    # -- streams ----------------------------------------------------------------------
+    async def _poses(self) -> None:
+        async for p in self.drone.camera_poses():
+            self.pose = p
+            self.pose_wall = time.monotonic()
+            pos = p.position
+            if pos.e_m is not None and pos.n_m is not None:
+                tr = self.track
+                if not tr or math.dist(tr[-1][1:], (pos.e_m, pos.n_m)) > 0.5:
+                    tr.append((self.clock(), pos.e_m, pos.n_m))
+
+    async def _progress(self) -> None:
+        async for p in self.drone.mission_progress():
+            self.progress = p
+
+    async def _modes(self) -> None:
+        async for m in self.drone.flight_modes():
+            if m is not self.mode:
+                self.events.emit("flight_mode", robot=self.robot_id, mode=m.value)
+            self.mode = m
+
+    async def _landed(self) -> None:
+        async for s in self.drone.landed_states():
+            self.landed = s
+
+    async def _texts(self) -> None:
+        async for t in self.drone.status_texts():
+            self.events.emit("vehicle_text", severity=t.severity, text=t.text)
+
+    def start(self) -> None:
+        for coro in (self._poses, self._progress, self._modes, self._landed, self._texts):
+            self._tasks.append(asyncio.ensure_future(coro()))
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks.clear()
+
+    # -- what it shows ----------------------------------------------------------------
+    @property
+    def position_en(self) -> tuple[float, float] | None:
+        pos = self.pose.position if self.pose else None
+        if pos is None or pos.e_m is None or pos.n_m is None:
+            return None
+        return (pos.e_m, pos.n_m)
+
+    def check(self) -> None:
+        """Raise :class:`~mission.controller.Abort` for a lost link, a vehicle that left
+        its mission by itself, or a fence breach."""
+        if self.pose_wall is not None and time.monotonic() - self.pose_wall > self.timeout_s:
+            raise Abort(
+                Trigger.DRONE_LOST,
+                f"no telemetry from {self.robot_id} for "
+                f"{time.monotonic() - self.pose_wall:.1f} s (limit {self.timeout_s} s)",
+            )
+        if self.flying_mission and self.mode in (FlightMode.RETURN_TO_LAUNCH, FlightMode.LAND):
+            raise Abort(
+                Trigger.FATAL,
+                f"{self.robot_id} left the mission by itself ({self.mode.value}; see the "
+                "vehicle's messages, e.g. a battery failsafe)",
+            )
+        en = self.position_en
+        if en is not None:
+            d = self.fence.distance_to_boundary(en)
+            if d < -self.fence_margin_m:
+                raise Abort(
+                    Trigger.FENCE_BREACH,
+                    f"{self.robot_id} at ({en[0]:.1f} E, {en[1]:.1f} N) is {-d:.1f} m "
+                    "outside the geofence",
+                )
+
+    def flying(self, mission: AerialMission, *, first_index: int) -> None:
+        """A new mission was started (or replaced in flight) at ``first_index``."""
+        self.mission = mission
+        self._reached_done = first_index - 1
+        self.flying_mission = True
+
+    def newly_reached(self) -> list[int]:
+        """Reported items of the current mission reached since the last call, in order."""
+        p, m = self.progress, self.mission
+        if p is None or m is None or p.reached_seq is None:
+            return []
+        if p.total is not None and p.total != len(m):
+            return []  # progress of the previous mission still
+        r = p.reached_seq
+        if r <= self._reached_done:
+            return []
+        reported = [s for s in m.reported_indices if self._reached_done < s <= r]
+        self._reached_done = r
+        return reported
+
+    @property
+    def reached_done(self) -> int:
+        return self._reached_done
+
+    def busy(self) -> bool:
+        """Whether the drone is flying items of the current mission (not loitering at its
+        end, not finished)."""
+        m, p = self.mission, self.progress
+        if m is None or p is None or p.status not in (MissionStatus.ACTIVE, MissionStatus.PAUSED):
+            return False
+        return 0 <= p.current_seq < len(m) and m[p.current_seq].role is not ItemRole.LOITER
+
+    def current_item(self) -> tuple[str | None, int | None]:
+        """``(task_id, viewpoint_index)`` of the item the drone flies to now."""
+        m, p = self.mission, self.progress
+        if m is None or p is None or not 0 <= p.current_seq < len(m):
+            return (None, None)
+        it = m[p.current_seq]
+        return (it.task_id, it.viewpoint_index)
+
+    async def wait(
+        self, pred: Callable[[], bool], *, timeout_s: float, what: str, poll_s: float
+    ) -> None:
+        """Wait for ``pred`` while watching for faults; a timeout is fatal."""
+        deadline = time.monotonic() + timeout_s
+        while not pred():
+            self.check()
+            if time.monotonic() > deadline:
+                raise Abort(Trigger.FATAL, f"timed out after {timeout_s:.0f} s waiting for {what}")
+            await asyncio.sleep(poll_s)

@@ -1,0 +1,172 @@
+"""End to end: the demo mission on the embedded simulation, and its fault paths.
+
+Each run is the real thing on loopback: the simulated world rendered by TinyRenderer,
+the PX4-compatible vehicle talked to by MAVSDK over UDP, the quadruped agent talked to
+over HTTP, the shipped ONNX models and calibrations. Assertions are read back from the
+event log, the vehicle and the agent.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mission.events import read_events
+from mission.runner import RunParams
+from mission.session import RunOptions, System, run_mission
+from mission.spec import load_mission
+from tests.conftest import MISSIONS
+
+pytestmark = pytest.mark.slow
+
+SPEEDUP = 25.0
+SPEC = MISSIONS / "construction-site"
+
+
+def _run(tmp_path: Path, hook: Any = None, **params: Any) -> tuple[Any, list[dict[str, Any]]]:
+    spec = load_mission(SPEC)
+    opts = RunOptions(
+        system=System.COGLANCE,
+        speedup=SPEEDUP,
+        run_dir=tmp_path / "run",
+        params=RunParams(**params),
+    )
+    res = run_mission(spec, opts, hook=hook)
+    events = list(read_events(res.run_dir / "events.jsonl"))
+    return res, events
+
+
+def visits_by_task(events: list[dict[str, Any]]) -> dict[str, set[str]]:
+    out: dict[str, set[str]] = defaultdict(set)
+    for e in events:
+        if e["type"] == "visit":
+            out[e["task_id"]].add(e["robot"])
+    return out
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, list[dict[str, Any]]]:
+    return _run(tmp_path_factory.mktemp("demo"))
+
+
+def test_the_demo_mission_completes_and_lands(demo) -> None:
+    res, events = demo
+    assert res.data["final_state"] == "complete", res.data["reason"]
+    assert [e for e in events if e["type"] == "landed"]
+    assert events[-1]["type"] == "run_end" and events[-1]["state"] == "complete"
+    states = [e["target"] for e in events if e["type"] == "transition"]
+    assert states[:5] == ["survey", "perceive", "plan", "dispatch", "execute"]
+    assert states[-2:] == ["return", "complete"]
+    assert not [e for e in events if e["type"] == "abort"]
+    # no fence breach: every drone position the run recorded is inside the fence
+    spec = load_mission(SPEC)
+    for _t, e, n in res.summary.drone_track:
+        assert spec.geofence.distance_to_boundary((e, n)) > -0.5
+
+
+def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
+    _res, events = demo
+    visits = visits_by_task(events)
+    certs = {e["occlusion"]: e for e in events if e["type"] == "certification"}
+    plans = [e for e in events if e["type"] == "plan"]
+    tasks_of: dict[str, set[str]] = defaultdict(set)
+    for p in plans:
+        for tids in p["routes"].values():
+            for tid in tids:
+                if tid.startswith("occ-"):
+                    tasks_of[tid[4:].split("/")[0]].add(tid)
+    checked = {"ground": 0, "both": 0}
+    for oid, c in certs.items():
+        robots = set().union(*(visits.get(t, set()) for t in tasks_of.get(oid, ())))
+        if not robots:
+            continue  # not reached (budget): reported unresolved, checked elsewhere
+        if c["decision"] == "certified" and c["label"] == "ground":
+            assert robots == {"spot"}, (oid, robots)
+            checked["ground"] += 1
+        if c["label"] == "both" or c["decision"] == "abstained":
+            assert robots == {"uav", "spot"}, (oid, robots)
+            checked["both"] += 1
+    assert checked["ground"] >= 1 and checked["both"] >= 1, checked
+
+
+def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(demo) -> None:
+    _res, events = demo
+    raised = [e for e in events if e["type"] == "request" and e.get("view") == "aerial"]
+    assert raised, "no active-perception request was raised"
+    resolved = [e for e in events if e["type"] == "request_resolved" and e.get("robot") == "spot"]
+    assert any(r["ref"] in {q["ref"] for q in raised} for r in resolved), resolved
+
+
+def test_an_in_flight_replan_continued_from_the_intended_item(demo) -> None:
+    res, events = demo
+    repl = [e for e in events if e["type"] == "upload" and e.get("kind") == "replace_in_flight"]
+    assert repl and any(e["ok"] and e["continued"] for e in repl)
+    # the vehicle then reached the items of the replaced mission in order
+    assert res.summary.replans
+
+
+def test_the_run_directory_matches_the_log(demo) -> None:
+    res, events = demo
+    d = res.run_dir
+    for name in ("events.jsonl", "report.md", "map.png", "mission.plan", "summary.json"):
+        assert (d / name).is_file(), name
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["plan_revisions"] == sum(e["type"] == "plan" for e in events)
+    assert len(summary["finds"]) == sum(e["type"] == "find" for e in events)
+    assert len(summary["requests"]) == len({e["ref"] for e in events if e["type"] == "request"})
+    plan = json.loads((d / "mission.plan").read_text())
+    assert plan["fileType"] == "Plan" and plan["mission"]["items"]
+    report = (d / "report.md").read_text()
+    assert "Active-perception requests" in report and "Against the simulated world" in report
+
+
+def _after_dispatch(delay_s: float, action: Any) -> Any:
+    state: dict[str, float | bool] = {}
+
+    def hook(status: dict[str, Any], sim: Any) -> None:
+        if status["state"] == "execute" and "t0" not in state:
+            state["t0"] = status["t_s"]
+        if "t0" in state and not state.get("done") and status["t_s"] - state["t0"] > delay_s:
+            state["done"] = True
+            action(sim)
+
+    return hook
+
+
+def test_ground_agent_killed_mid_mission(tmp_path) -> None:
+    res, events = _run(tmp_path, hook=_after_dispatch(60.0, lambda sim: sim.agent.kill()))
+    types = [e["type"] for e in events]
+    assert "ground_lost" in types and "degraded" in types
+    assert res.data["final_state"] == "complete" and res.data["ground_degraded"]
+    assert res.data["unresolved_tasks"]  # its ground tasks are reported, not dropped
+    assert events[-1]["type"] == "run_end"
+
+
+def test_drone_link_cut_mid_mission_aborts(tmp_path) -> None:
+    res, events = _run(
+        tmp_path,
+        hook=_after_dispatch(30.0, lambda sim: sim.vehicle.cut_link()),
+        drone_timeout_s=2.0,
+    )
+    assert res.data["final_state"] == "abort"
+    abort = [e for e in events if e["type"] == "abort"][0]
+    assert abort["trigger"] == "drone_lost"
+    holds = [e for e in events if e["type"] == "command" and e.get("command") == "hold"]
+    assert holds and holds[-1].get("state") == "held"  # the ground robot was stopped
+    assert events[-1]["type"] == "run_end"
+
+
+def test_fence_breach_aborts_and_returns(tmp_path) -> None:
+    res, events = _run(
+        tmp_path, hook=_after_dispatch(30.0, lambda sim: sim.vehicle.inject_breach(4.0))
+    )
+    assert res.data["final_state"] == "abort"
+    abort = [e for e in events if e["type"] == "abort"][0]
+    assert abort["trigger"] == "fence_breach"
+    cmds = [e for e in events if e["type"] == "command"]
+    assert any(c.get("command") == "return_to_launch" and c.get("ok", True) for c in cmds)
+    assert any(c.get("command") == "hold" for c in cmds)
