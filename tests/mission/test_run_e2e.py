@@ -153,7 +153,7 @@ def test_drone_link_cut_mid_mission_aborts(tmp_path) -> None:
         drone_timeout_s=2.0,
     )
     assert res.data["final_state"] == "abort"
-    abort = [e for e in events if e["type"] == "abort"][0]
+    abort = next(e for e in events if e["type"] == "abort")
     assert abort["trigger"] == "drone_lost"
     holds = [e for e in events if e["type"] == "command" and e.get("command") == "hold"]
     assert holds and holds[-1].get("state") == "held"  # the ground robot was stopped
@@ -165,7 +165,7 @@ def test_fence_breach_aborts_and_returns(tmp_path) -> None:
         tmp_path, hook=_after_dispatch(30.0, lambda sim: sim.vehicle.inject_breach(4.0))
     )
     assert res.data["final_state"] == "abort"
-    abort = [e for e in events if e["type"] == "abort"][0]
+    abort = next(e for e in events if e["type"] == "abort")
     assert abort["trigger"] == "fence_breach"
     cmds = [e for e in events if e["type"] == "command"]
     assert any(c.get("command") == "return_to_launch" and c.get("ok", True) for c in cmds)
