@@ -58,15 +58,15 @@ from fleet.routes import RobotRoute
 from fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
 from fleet.routing_costs import Site
 from fleet.routing_params import SolveParams
-from fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, Task, build_tasks
+from fleet.tasks import Robot, RobotKind, Task
 from mission.clock import MissionClock
 from mission.controller import Abort, Situation, State, Trigger, new_machine
 from mission.drone_watch import DroneWatch
 from mission.events import EventLog
-from mission.occlusion_map import FusionParams, OcclusionMap
+from mission.knowledge import Knowledge
 from mission.pipeline import FrameResult, Pipeline
 from mission.scoring import PlannedOcclusion
-from mission.sightings import RequestStatus, SightingLedger
+from mission.sightings import RequestStatus
 from mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
 from mission.survey import SURVEY_TASK, SurveyParams, survey_mission
 from perception.types import CameraIntrinsics, CameraPose, Frame, View
@@ -223,8 +223,9 @@ class MissionRunner:
         self.params = params or RunParams()
         self.on_status = on_status
         self.machine = new_machine()
-        self.occlusions = OcclusionMap(spec.geofence, FusionParams())
-        self.ledger = SightingLedger()
+        self.know = Knowledge(spec.geofence, events)
+        self.occlusions = self.know.occlusions
+        self.ledger = self.know.ledger
         self.summary = RunSummary(final_state=State.PREFLIGHT, reason="")
         self.site = Site(fence=spec.geofence, obstacles=spec.obstacles)
         # live robot state
@@ -245,10 +246,10 @@ class MissionRunner:
         self.plan: Plan | None = None
         self.route: GroundRoute | None = None
         self.visited: dict[str, set[str]] = {}
-        self.task_of_occlusion: dict[str, list[str]] = {}
+        self.task_of_occlusion = self.know.task_of_occlusion
         self.pending_tasks: list[Task] = []
         self.pending_removed: list[str] = []
-        self.request_task: dict[str, str] = {}  # task_id -> request id
+        self.request_task = self.know.request_task
         self.last_replan_s = -math.inf
         self._frames_at: set[tuple[int, int]] = set()  # (mission revision, seq)
         self._ground_frames_at: set[tuple[int, int]] = set()  # (route revision, index)
@@ -327,6 +328,7 @@ class MissionRunner:
         finally:
             await self.watch.stop()
         self.summary.drone_track = self.watch.track
+        self.summary.perception_ms = self.know.perception_ms
         self.summary.final_state = self.machine.state
         self.summary.reason = reason
         self.summary.mission_time_s = self.clock()
@@ -490,85 +492,13 @@ class MissionRunner:
         return frame
 
     # ---------------------------------------------------------------- PERCEIVE
-    def _absorb(self, res: FrameResult, *, executing: bool) -> tuple[list[str], list[str]]:
-        """Fuse a frame's observations; return (new occlusion tracks, new requests)."""
-        self.summary.perception_ms.append(res.perception_ms)
-        new, _updated = self.occlusions.add(res.occlusions, executing=executing)
-        self.events.emit(
-            "prediction",
-            frame_id=res.frame_id,
-            robot=res.robot_id,
-            view=res.view,
-            occlusions=[
-                {
-                    "probs": [round(p, 4) for p in o.probs],
-                    "decision": o.decision.kind.value,
-                    "label": o.decision.label,
-                    "set": list(o.decision.prediction_set),
-                    "area_m2": round(o.footprint.area, 1),
-                }
-                for o in res.occlusions
-            ],
-            detections=[
-                {
-                    "point": [round(s.point_en[0], 2), round(s.point_en[1], 2)],
-                    "decision": s.decision.kind.value,
-                    "label": s.decision.label,
-                    "top": s.decision.top_label,
-                    "set": list(s.decision.prediction_set),
-                    "confidence": round(s.decision.confidence, 4),
-                }
-                for s in res.sightings
-            ],
-            raw_occlusions=res.raw_occlusions,
-            raw_detections=res.raw_detections,
-            perception_ms=round(res.perception_ms, 2),
-            new_tracks=new,
-        )
-        new_requests: list[str] = []
-        for s in res.sightings:
-            for ev in self.ledger.observe(s):
-                if ev.kind in ("find", "request", "resolved"):
-                    self.events.emit(
-                        ev.kind if ev.kind != "resolved" else "request_resolved",
-                        ref=ev.ref,
-                        detail=ev.detail,
-                        robot=s.robot_id,
-                        view=s.view,
-                        point=[round(s.point_en[0], 2), round(s.point_en[1], 2)],
-                        decision=s.decision.kind.value,
-                        confidence=round(s.decision.confidence, 4),
-                        guarantee=s.decision.guarantee,
-                        frame_id=s.frame_id,
-                    )
-                if ev.kind == "request" and ev.ref is not None:
-                    new_requests.append(ev.ref)
-        return new, new_requests
-
     async def _perceive_survey(self) -> None:
         for frame in self._survey_frames:
             res = self.pipeline.process(frame, robot_id=self.uav.robot_id, time_s=frame.time_s)
-            self._absorb(res, executing=False)
+            self.know.absorb(res, executing=False)
         self._fire(Trigger.PERCEIVED)
 
     # ---------------------------------------------------------------- PLAN / DISPATCH
-    def _certification_event(self, oid: str) -> None:
-        t = self.occlusions.tracks[oid]
-        d = t.decision
-        self.events.emit(
-            "certification",
-            occlusion=oid,
-            decision=d.kind.value,
-            label=d.label,
-            top=d.top_label,
-            set=list(d.prediction_set),
-            confidence=round(d.confidence, 4),
-            guarantee=d.guarantee,
-            centroid=[round(c, 2) for c in t.centroid_en],
-            area_m2=round(t.footprint.area, 1),
-            observations=len(t.observations),
-        )
-
     def _robots(self) -> list[Robot]:
         out = []
         uav = self.uav
@@ -611,39 +541,14 @@ class MissionRunner:
         left = self.uav.endurance_s * (1.0 - self.params.battery_reserve) - flown
         return max(left, 1.0)
 
-    def _tasks_for(self, oids: list[str], request_ids: list[str]) -> list[Task]:
-        targets = []
-        for oid in oids:
-            t = self.occlusions.tracks[oid]
-            targets.append(
-                OcclusionTarget(
-                    occlusion_id=oid,
-                    footprint=t.footprint,
-                    label=t.label,
-                    prediction_set=t.prediction_set,
-                )
-            )
-        reqs = []
-        for rid in request_ids:
-            r = self.ledger.requests[rid]
-            reqs.append(Request(request_id=r.task_request_id, point_en=r.point_en))
-        tasks = list(build_tasks(targets, reqs))
-        for task in tasks:
-            if task.reason.startswith("occlusion:"):
-                self.task_of_occlusion.setdefault(task.source_id, []).append(task.task_id)
-            else:
-                base = task.source_id.split(".")[0]
-                self.request_task[task.task_id] = base
-        return tasks
-
     async def _plan_and_dispatch(self) -> None:
         ready = self.occlusions.ready(require_confirmation=False)
         oids = [t.occlusion_id for t in ready]
         self.occlusions.lock(oids)
         for oid in oids:
-            self._certification_event(oid)
+            self.know.certification_event(oid)
         reqs = [r.request_id for r in self.ledger.open_requests()]
-        tasks = self._tasks_for(oids, reqs)
+        tasks = self.know.tasks_for(oids, reqs)
         t0 = time.perf_counter()
         problem = Problem(
             tasks=tuple(tasks),
@@ -888,18 +793,18 @@ class MissionRunner:
         return changed
 
     def _after_frame(self, res: FrameResult) -> bool:
-        _new, new_reqs = self._absorb(res, executing=True)
+        _new, new_reqs = self.know.absorb(res, executing=True)
         ready = [t.occlusion_id for t in self.occlusions.ready(require_confirmation=True)]
         changed = False
         if ready:
             self.occlusions.lock(ready)
             for oid in ready:
-                self._certification_event(oid)
-            self.pending_tasks.extend(self._tasks_for(ready, []))
+                self.know.certification_event(oid)
+            self.pending_tasks.extend(self.know.tasks_for(ready, []))
             self.events.emit("new_occlusions", occlusions=ready)
             changed = True
         if new_reqs and self.ugv is not None and not self.ground_degraded:
-            self.pending_tasks.extend(self._tasks_for([], new_reqs))
+            self.pending_tasks.extend(self.know.tasks_for([], new_reqs))
             changed = True
         elif new_reqs:
             for rid in new_reqs:
@@ -1010,7 +915,7 @@ class MissionRunner:
         self.events.emit(
             "request", ref=rid, detail=ev.detail, robot=self.ugv.robot_id if self.ugv else None
         )
-        self.pending_tasks.extend(self._tasks_for([], [rid]))
+        self.pending_tasks.extend(self.know.tasks_for([], [rid]))
         return True
 
     async def _ground_frame(self, task_id: str | None) -> bool:
@@ -1241,23 +1146,9 @@ def _first_flown(m: AerialMission, index: int) -> set[int]:
 def planned_occlusions(runner: MissionRunner) -> list[PlannedOcclusion]:
     """The run's locked occlusion tracks with the robot kinds that visited them."""
     kind_of = {r.robot_id: r.kind.value for r in runner.spec.robots}
-    visited_by: dict[str, set[str]] = {}
-    for v in runner.summary.visits:
-        visited_by.setdefault(v.task_id, set()).add(kind_of.get(v.robot_id, v.robot_id))
-    out = []
-    for t in runner.occlusions.locked():
-        kinds: set[str] = set()
-        for tid in runner.task_of_occlusion.get(t.occlusion_id, []):
-            kinds |= visited_by.get(tid, set())
-        out.append(
-            PlannedOcclusion(
-                occlusion_id=t.occlusion_id,
-                footprint=t.footprint,
-                label=t.label,
-                visited_by=frozenset(kinds),
-            )
-        )
-    return out
+    return runner.know.planned_occlusions(
+        [(v.task_id, v.robot_id) for v in runner.summary.visits], kind_of
+    )
 
 
 def _trimmed(route: RobotRoute, task_id: str, first_viewpoint: int) -> RobotRoute:
