@@ -13,8 +13,9 @@ An empty label file means "labelled, no occlusion" (a background image). A frame
 could not be labelled gets no image and no label file, only its provenance record, so
 a failure is never mistaken for "nothing here".
 
-Polygons: the outer contours of a mask (OpenCV, holes filled), simplified with
-Douglas-Peucker at ``epsilon_px``. COCO keeps one polygon per connected component;
+Polygons: the outer outlines of a mask just inside its pixel edges (holes filled),
+simplified with Douglas-Peucker at ``epsilon_px`` (< 0.25 px), so they rasterise back
+to the mask. COCO keeps one polygon per connected component;
 YOLO wants one polygon per instance, so components are joined into one ring by
 zero-width bridges between nearest points (the same trick Ultralytics uses when it
 converts COCO), which rasterises back to the union of the parts.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -49,23 +51,36 @@ SPLITS = ("train", "val", "test")
 
 
 def mask_to_polygons(
-    mask: np.ndarray, *, epsilon_px: float = 1.0, min_area_px: float = 4.0
+    mask: np.ndarray, *, epsilon_px: float = 0.2, min_area_px: float = 4.0
 ) -> list[np.ndarray]:
-    """Outer contours of a bool mask as ``(k, 2)`` float pixel polygons (x, y), k ≥ 3.
+    """Outer outlines of a bool mask as ``(k, 2)`` float polygons (x, y), k ≥ 3, largest first.
 
-    Components whose polygon area is below ``min_area_px`` are dropped. Largest first.
+    Coordinates are continuous pixel coordinates (pixel ``(c, r)`` spans
+    ``[c, c+1) × [r, r+1)``). Each connected component's outline runs a quarter pixel
+    inside its pixels' edges: it is OpenCV's contour of the mask upsampled 2×, through
+    the boundary sub-pixels' centres. So every pixel centre of the mask is at least
+    0.25 px inside and every other centre at least 0.25 px outside, and after
+    Douglas-Peucker simplification at ``epsilon_px`` (< 0.25) the polygon still
+    rasterises back — by centre sampling, as the dataset readers do — to the mask with
+    its holes filled. Components under ``min_area_px`` pixels are dropped.
     """
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    up = np.repeat(np.repeat(m, 2, axis=0), 2, axis=1)
+    contours, _ = cv2.findContours(up, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    _, comp, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     polys = []
     for c in contours:
-        if epsilon_px > 0:
-            c = cv2.approxPolyDP(c, epsilon_px, True)
-        p = c.reshape(-1, 2).astype(np.float64)
-        if len(p) < 3 or cv2.contourArea(p.astype(np.float32)) < min_area_px:
+        x, y = (int(v) // 2 for v in c[0, 0])
+        area = int(stats[comp[y, x], cv2.CC_STAT_AREA])
+        if area < min_area_px:
             continue
-        polys.append(p)
-    polys.sort(key=lambda p: -cv2.contourArea(p.astype(np.float32)))
-    return polys
+        if epsilon_px > 0:
+            c = cv2.approxPolyDP(c, 2 * epsilon_px, True)
+        p = (c.reshape(-1, 2).astype(np.float64) + 0.5) / 2
+        if len(p) >= 3:
+            polys.append((area, p))
+    polys.sort(key=lambda t: -t[0])
+    return [p for _, p in polys]
 
 
 def join_polygons(polygons: Sequence[np.ndarray]) -> np.ndarray:
@@ -157,10 +172,11 @@ class Instance:
         keyword: str,
         score: float,
         turn: int,
-        epsilon_px: float = 1.0,
+        epsilon_px: float = 0.2,
+        min_area_px: float = 4.0,
     ) -> Instance | None:
-        """Polygonise ``mask``; ``None`` if nothing of polygon size is left."""
-        polys = mask_to_polygons(mask, epsilon_px=epsilon_px)
+        """Polygonise ``mask`` (pieces under ``min_area_px`` dropped); ``None`` if none is left."""
+        polys = mask_to_polygons(mask, epsilon_px=epsilon_px, min_area_px=min_area_px)
         if not polys:
             return None
         ys, xs = np.nonzero(mask)
@@ -206,11 +222,20 @@ class DatasetWriter:
         width_px: int,
         height_px: int,
         instances: Sequence[Instance],
+        link: bool = False,
     ) -> None:
-        """Copy the frame and write its YOLO label file (atomically: label last)."""
+        """Copy (or link) the frame and write its YOLO label file (atomically: label last).
+
+        With ``link`` the image is a hard link to ``source`` (no copy on disk), else a
+        symbolic link, else — across file systems that allow neither — a copy.
+        """
         if split not in SPLITS:
             raise TeacherError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
-        shutil.copyfile(source, self.image_path(split, source.name))
+        dest = self.image_path(split, source.name)
+        if link:
+            _link_or_copy(Path(source), dest)
+        else:
+            shutil.copyfile(source, dest)
         lines = []
         for inst in instances:
             polys = [np.asarray(p, np.float64).reshape(-1, 2) for p in inst.polygons_px]
@@ -225,12 +250,22 @@ class DatasetWriter:
             self.image_path(s, name).unlink(missing_ok=True)
             self.label_path(s, name).unlink(missing_ok=True)
 
-    def write_data_yaml(self) -> Path:
-        """``data.yaml`` for Ultralytics: absolute ``path``, split dirs, class names."""
+    def write_data_yaml(
+        self,
+        *,
+        comment: str = "Written by coglance teach: pseudo-labels from a VLM teacher.",
+        metadata: Path | None = None,
+    ) -> Path:
+        """``data.yaml`` for Ultralytics: absolute ``path``, split dirs, class names.
+
+        ``metadata`` (optional) is a folder of per-frame metadata JSON to point to
+        (``metadata:`` key, read by :mod:`perception.data.yolo`).
+        """
         lines = [
-            "# Written by coglance teach: pseudo-labels from a VLM teacher.",
+            f"# {comment}",
             f"path: {json.dumps(str(self.root.resolve()))}",
             *(f"{s}: images/{s}" for s in SPLITS),
+            *([f"metadata: {json.dumps(str(Path(metadata).resolve()))}"] if metadata else []),
             "names:",
             *(f"  {i}: {p.value}" for i, p in enumerate(PLATFORM_LABELS)),
             "",
@@ -290,3 +325,16 @@ class DatasetWriter:
             p.write_text(json.dumps(doc), encoding="utf-8")
             out[split] = p
         return out
+
+
+def _link_or_copy(source: Path, dest: Path) -> None:
+    dest.unlink(missing_ok=True)
+    try:
+        os.link(source, dest)
+        return
+    except OSError:
+        pass
+    try:
+        dest.symlink_to(source.resolve())
+    except OSError:
+        shutil.copyfile(source, dest)

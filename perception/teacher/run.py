@@ -223,7 +223,7 @@ def teach(
     settings: LoopSettings | None = None,
     run_info: Mapping[str, Any] | None = None,
     resume: bool = True,
-    epsilon_px: float = 1.0,
+    epsilon_px: float = 0.2,
     clock: Callable[[], float] = time.monotonic,
     now: Callable[[], _dt.datetime] = lambda: _dt.datetime.now(_dt.UTC),
     progress: bool = False,

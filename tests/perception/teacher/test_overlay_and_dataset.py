@@ -7,8 +7,10 @@ import json
 import cv2
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from coglance.labels import PlatformLabel
+from perception.data.samples import rasterise_polygons
 from perception.teacher.dataset import (
     DatasetWriter,
     Instance,
@@ -22,9 +24,8 @@ from tests.perception.teacher.scripted import scene_image, scene_masks
 
 
 def raster(polygon_px: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
-    m = np.zeros(hw, np.uint8)
-    cv2.fillPoly(m, [np.round(polygon_px).astype(np.int32)], 1)
-    return m.astype(bool)
+    """Rasterise as the dataset readers do (pixel centres inside the polygon)."""
+    return rasterise_polygons([polygon_px], *hw)
 
 
 def test_overlay_colours_each_mask_and_letters_it_inside() -> None:
@@ -54,7 +55,7 @@ def test_polygons_rasterise_back_to_the_mask() -> None:
     m = np.zeros((120, 160), bool)
     cv2.circle(m.view(np.uint8), (80, 60), 30, 1, -1)
     (poly,) = mask_to_polygons(m)
-    assert mask_iou(raster(poly, m.shape), m) > 0.95
+    assert np.array_equal(raster(poly, m.shape), m)
 
 
 def test_split_masks_are_joined_into_one_yolo_ring() -> None:
@@ -63,7 +64,7 @@ def test_split_masks_are_joined_into_one_yolo_ring() -> None:
     polys = mask_to_polygons(m)
     assert len(polys) == 3
     ring = join_polygons(polys)
-    assert mask_iou(raster(ring, m.shape), m) > 0.95
+    assert np.array_equal(raster(ring, m.shape), m)
     line = yolo_line(2, ring, 160, 120).split()
     assert line[0] == "2" and len(line) == 1 + 2 * len(ring)
     xy = np.array(line[1:], float)
@@ -130,3 +131,19 @@ def test_dataset_layout_yolo_and_coco(tmp_path) -> None:
     assert coco["annotations"][0]["attributes"]["keyword"] == "tree canopy"
     empty = json.loads((tmp_path / "ds/annotations/instances_train.json").read_text())
     assert empty["images"] == [] and empty["annotations"] == []
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_random_masks_round_trip_through_polygons_exactly(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        m = np.zeros((48, 64), np.uint8)
+        for _ in range(int(rng.integers(1, 4))):
+            c = (int(rng.integers(0, 64)), int(rng.integers(0, 48)))
+            axes = (int(rng.integers(1, 20)), int(rng.integers(1, 8)))
+            cv2.ellipse(m, c, axes, float(rng.uniform(0, 180)), 0, 360, 1, -1)
+        m = ndimage.binary_fill_holes(m.astype(bool))  # outlines fill holes, by design
+        polys = mask_to_polygons(m, min_area_px=1)
+        back = rasterise_polygons(polys, *m.shape)
+        ring = rasterise_polygons([join_polygons(polys)], *m.shape)
+        assert np.array_equal(back, m) and np.array_equal(ring, m)
