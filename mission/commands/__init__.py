@@ -2,10 +2,29 @@
 
 from __future__ import annotations
 
-from mission.commands import calibrate, export, ground_agent, sim, teach, train, validate
+from mission.commands import (
+    calibrate,
+    distill_report,
+    export,
+    ground_agent,
+    sim,
+    teach,
+    train,
+    validate,
+)
 from mission.commands import eval as eval_command
 
 __all__ = ["COMMANDS"]
 
 #: Registered in this order in ``coglance --help``.
-COMMANDS = (validate, calibrate, train, eval_command, export, teach, ground_agent, sim)
+COMMANDS = (
+    validate,
+    calibrate,
+    train,
+    eval_command,
+    export,
+    teach,
+    distill_report,
+    ground_agent,
+    sim,
+)
