@@ -47,7 +47,7 @@ def _config(data: Path) -> Any | None:
             height_px=int(c["height_px"]),
             frames_per_scene=int(c["frames_per_scene"]),
             ground_fraction=float(c["ground_fraction"]),
-            split=tuple(float(v) for v in c["split"]),
+            split=(float(c["split"][0]), float(c["split"][1]), float(c["split"][2])),
             min_mask_px=int(c["min_mask_px"]),
             min_box_px=int(c["min_box_px"]),
         )

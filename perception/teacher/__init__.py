@@ -17,6 +17,17 @@ Modules, one concept each:
 * :mod:`~perception.teacher.loop` — one frame: single pass or self-review
 * :mod:`~perception.teacher.dataset` — YOLO-seg / COCO writers
 * :mod:`~perception.teacher.run` — a directory of frames → dataset + provenance
+
+Where no VLM is reachable, the distillation claim is tested with a simulated teacher:
+
+* :mod:`~perception.teacher.simulated` — the seeded noise model (truth → pseudo-labels)
+* :mod:`~perception.teacher.truth_objects` — its input: object masks and identities
+* :mod:`~perception.teacher.simulated_run` — pseudo-label datasets in the ``teach`` layout
+* :mod:`~perception.teacher.quality` — teacher quality with the evaluation code
+* :mod:`~perception.teacher.noise_fit`, :mod:`~perception.teacher.presets` — fitted settings
+* :mod:`~perception.teacher.intervals` — scene-bootstrap intervals
+* :mod:`~perception.teacher.distill`, :mod:`~perception.teacher.distill_markdown` — the
+  experiment behind ``coglance distill-report`` and its report
 """
 
 from __future__ import annotations
@@ -31,12 +42,25 @@ from perception.teacher.errors import (
     VlmTimeout,
 )
 from perception.teacher.loop import FrameLabelError, FrameTrace, LoopSettings, label_frame
+from perception.teacher.presets import NO_REVIEW, PRESETS, SELF_REVIEW
 from perception.teacher.prompts import PlatformContext, PromptSet
+from perception.teacher.quality import QualityMeter, QualityTargets, score_dataset
 from perception.teacher.run import FrameSource, TeachReport, discover_frames, teach
 from perception.teacher.segmenter import Candidate, OpenVocabSegmenter
+from perception.teacher.simulated import (
+    NoiseSettings,
+    PseudoLabel,
+    TruthFrame,
+    TruthObject,
+    simulate_frame,
+)
+from perception.teacher.simulated_run import SimulatedFrame, simulate_teach
 from perception.teacher.vlm import ChatClient, ChatReply, VlmConfig
 
 __all__ = [
+    "NO_REVIEW",
+    "PRESETS",
+    "SELF_REVIEW",
     "AnswerFormatError",
     "AnswerProblem",
     "Candidate",
@@ -46,17 +70,27 @@ __all__ = [
     "FrameSource",
     "FrameTrace",
     "LoopSettings",
+    "NoiseSettings",
     "OpenVocabSegmenter",
     "PlatformContext",
     "PromptSet",
+    "PseudoLabel",
+    "QualityMeter",
+    "QualityTargets",
     "SegmenterUnavailable",
+    "SimulatedFrame",
     "TeachReport",
     "TeacherError",
+    "TruthFrame",
+    "TruthObject",
     "VlmConfig",
     "VlmRejected",
     "VlmRequestError",
     "VlmTimeout",
     "discover_frames",
     "label_frame",
+    "score_dataset",
+    "simulate_frame",
+    "simulate_teach",
     "teach",
 ]

@@ -406,8 +406,8 @@ def run_distillation(
     for name, _ in runs:
         run = cfg.out / "students" / name
         step(
-            f"student of {name}: training {cfg.epochs} epochs on {len(train_images)} frames "
-            f"({cfg.arch}, {cfg.threads or 'default'} thread(s)) in {run}"
+            f"student of {name}: {cfg.epochs} epochs on {len(train_images)} frames "
+            f"({cfg.arch}, {cfg.threads or 'default'} thread(s)) in {run} (trained unless done)"
         )
         t0 = time.perf_counter()
         best = _train_student(cfg, cfg.out / "pseudo" / name, run, imgsz)

@@ -38,6 +38,14 @@ def _cells(r: Mapping[str, Any], interval: Mapping[str, Any] | None) -> str:
     return " | ".join(cells)
 
 
+def _deltas(a: Mapping[str, Any], b: Mapping[str, Any]) -> str:
+    parts = []
+    for k in _METRICS:
+        x, y = a.get(k), b.get(k)
+        parts.append(f"{k.replace('_', ' ')} {'—' if x is None or y is None else f'{x - y:+.3f}'}")
+    return ", ".join(parts)
+
+
 def _paper_row(p: Mapping[str, Any]) -> dict[str, Any]:
     return {k: p[k] for k in _METRICS}
 
@@ -101,7 +109,7 @@ def render_markdown(report: Mapping[str, Any]) -> str:
             ("distilled", "paper: distilled"),
         ):
             pp = paper[key]["per_class"][cls]
-            lines.append(f"| {cls} | {label} | {_cells({**pp, 'f1': None}, None)} |")
+            lines.append(f"| {cls} | {label} | {_cells(pp, None)} |")
 
     lines += [
         "",
@@ -124,7 +132,7 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         "",
         "## Students",
         "",
-        "| Student | best epoch | pseudo-val joint F1 | threshold | train s | val s | ms/frame |",
+        "| Student | best epoch | pseudo-val joint F1 | threshold | train s | val s | ms/frame¹ |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name, s in report["students"].items():
@@ -135,18 +143,26 @@ def render_markdown(report: Mapping[str, Any]) -> str:
             f"{_v(pv['joint_f1'])} | {_v(pv['conf'])} | {tr['train_time_s']:.0f} | "
             f"{tr['val_time_s']:.0f} | {_v(s['inference']['median_ms'])} |"
         )
-    lines += ["", "## Student minus its teacher (test split)", ""]
-    for name, s in report["students"].items():
-        if name not in report["teachers"] or name == "exact":
+    lines += [
+        "",
+        "¹ median PyTorch inference per test frame (checkpoint, the training thread count),"
+        " on whatever else the machine was running.",
+    ]
+    lines += ["", "## Differences (test split)", ""]
+    students = report["students"]
+    for name, s in students.items():
+        if name == "exact":
             continue
-        t = report["teachers"][name]["test"]
-        parts = []
-        for k in _METRICS:
-            a, b = s["test"][k], t[k]
-            parts.append(
-                f"{k.replace('_', ' ')} {'—' if a is None or b is None else f'{a - b:+.3f}'}"
+        if name in report["teachers"]:
+            lines.append(
+                f"* {row_name('student', name)} minus its teacher: "
+                + _deltas(s["test"], report["teachers"][name]["test"])
             )
-        lines.append(f"* {row_name('student', name)}: " + ", ".join(parts))
+        if "exact" in students:
+            lines.append(
+                f"* {row_name('student', name)} minus {row_name('student', 'exact')}: "
+                + _deltas(s["test"], students["exact"]["test"])
+            )
 
     cost = report["labelling_cost"]
     lines += [

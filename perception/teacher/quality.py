@@ -45,7 +45,8 @@ CLASS_NAMES = tuple(p.value for p in PLATFORM_LABELS)
 class QualityTargets:
     """Precision, recall and allocation accuracy, overall and per class.
 
-    ``per_class`` maps a class name to ``(precision, recall, allocation)``.
+    ``per_class`` maps a class name to ``(precision, recall, allocation)``; the F1
+    values (what the paper printed, for the tables) are informative only.
     """
 
     name: str
@@ -54,6 +55,7 @@ class QualityTargets:
     allocation: float
     per_class: Mapping[str, tuple[float, float, float]]
     f1: float | None = None
+    per_class_f1: Mapping[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -63,7 +65,12 @@ class QualityTargets:
             "f1": self.f1,
             "allocation_accuracy": self.allocation,
             "per_class": {
-                c: {"precision": p, "recall": r, "allocation_accuracy": a}
+                c: {
+                    "precision": p,
+                    "recall": r,
+                    "f1": None if self.per_class_f1 is None else self.per_class_f1[c],
+                    "allocation_accuracy": a,
+                }
                 for c, (p, r, a) in self.per_class.items()
             },
         }
@@ -77,6 +84,7 @@ PAPER_NO_REVIEW = QualityTargets(
     allocation=0.694,
     per_class={"ground": (0.509, 0.617, 0.310), "either": (0.406, 0.532, 0.897),
                "both": (0.583, 0.488, 0.667)},
+    per_class_f1={"ground": 0.558, "either": 0.460, "both": 0.532},
 )  # fmt: skip
 PAPER_SELF_REVIEW = QualityTargets(
     name="paper VLM (self-review)",
@@ -86,6 +94,7 @@ PAPER_SELF_REVIEW = QualityTargets(
     allocation=0.850,
     per_class={"ground": (0.738, 0.660, 0.903), "either": (0.424, 0.670, 0.932),
                "both": (0.500, 0.674, 0.586)},
+    per_class_f1={"ground": 0.697, "either": 0.520, "both": 0.574},
 )  # fmt: skip
 PAPER_DISTILLED = QualityTargets(
     name="paper Co-GLANCE (distilled)",
@@ -95,6 +104,7 @@ PAPER_DISTILLED = QualityTargets(
     allocation=0.797,
     per_class={"ground": (0.620, 0.660, 0.774), "either": (0.704, 0.697, 0.921),
                "both": (0.689, 0.721, 0.516)},
+    per_class_f1={"ground": 0.639, "either": 0.700, "both": 0.705},
 )  # fmt: skip
 
 
