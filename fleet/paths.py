@@ -9,10 +9,32 @@ those corners joined wherever they see each other (Lozano-Pérez & Wesley, 1979)
 
 Obstacles are grown with a *mitred* offset (a superset of the round Minkowski sum, so
 the result is conservative) and graph corners sit ``vertex_offset_m`` further out, so a
-path that hugs a corner never touches the grown obstacle. Distances are computed for
-whole point sets at once with vectorised shapely predicates and min-plus products over
-the all-pairs corner distances, and memoised per point, so re-planning after one new
-task costs one row.
+path that hugs a corner never touches the grown obstacle.
+
+What keeps it fast with hundreds of obstacles (the construction site has ~175, ~900
+graph corners, 400 000 corner pairs of which ~3 % see each other):
+
+* **Certain blocks first, exact tests last.** From every source point the grown
+  obstacles within :data:`HORIZON_RADIUS_M` (convex pieces) are turned into angular
+  cones, each with the distance of its farthest vertex: a target whose direction is
+  strictly inside a cone and which lies beyond that distance is blocked for certain
+  (the segment crosses the convex piece). One ``searchsorted`` per segment settles
+  ~96 % of the corner pairs; only the rest go to shapely.
+* **A cheaper exact test.** "The segment stays in the free region" is "inside the
+  shrunk fence (a few vertices) and not meeting the grown obstacles (one prepared,
+  indexed multipolygon)" rather than ``covers`` on the big free polygon, several times
+  faster. Touching a grown obstacle counts as blocked; corners sit off it anyway.
+* **One Dijkstra per point, no all-pairs table.** A point's row (the corners it sees
+  and its graph distance to every corner, with predecessors) comes from one Dijkstra
+  over the sparse corner graph with the point added; rows are memoised, so a distance
+  matrix over ``n`` points is a sparse min-plus product of rows and re-planning after
+  one new task costs one row.
+* **Lazy one-to-many queries.** For one-off targets (viewpoint candidates) the ways of
+  reaching a target — straight, or via each corner — are tested in order of length
+  until the first clear one, which is then the shortest; a target costs a few segment
+  tests instead of a row.
+
+None of this changes the answer: the graph is the full visibility graph of the corners.
 """
 
 from __future__ import annotations
@@ -23,7 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from scipy.sparse.csgraph import shortest_path
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
@@ -32,13 +55,25 @@ from shapely.ops import nearest_points, unary_union
 from coglance.errors import PlanningError
 from fleet.geo import Geofence
 
-__all__ = ["PathPlanner", "fence_blockers", "fence_inclusion"]
+__all__ = ["HORIZON_RADIUS_M", "PathPlanner", "fence_blockers", "fence_inclusion"]
 
 # Circles in fences are drawn as polygons with this many sides *around* the circle
 # (circumscribed), so the planner's view of an exclusion circle contains the true one.
 _CIRCLE_SIDES = 16
-# Rows of the min-plus products processed together (bounds temporary memory).
-_CHUNK = 64
+#: Obstacles this close to a source point take part in its certain-block test, metres
+#: (further ones would rarely be the first thing a segment hits).
+HORIZON_RADIUS_M = 20.0
+# ... and around a one-off target of a lazy query (only its nearest blockers matter).
+_TARGET_HORIZON_RADIUS_M = 8.0
+# Segments per shapely call (bounds temporary memory).
+_SEG_CHUNK = 65536
+# Safety margins of the certain-block test (radians, metres): a cone is shrunk and its
+# far distance grown by these, so rounding can never declare a clear segment blocked.
+_ANGLE_EPS = 1e-9
+_FAR_EPS = 1e-9
+_TWO_PI = 2.0 * math.pi
+# Direction bins per turn of a horizon (finer: more certain blocks, more memory).
+_BINS = 512
 
 
 def fence_inclusion(fence: Geofence) -> BaseGeometry:
@@ -71,20 +106,26 @@ def fence_blockers(fence: Geofence) -> list[Polygon]:
     return out
 
 
-def _free_region(inclusion: BaseGeometry, blockers: Sequence[Polygon], c: float) -> BaseGeometry:
-    region = inclusion.buffer(-c, join_style="mitre") if c > 0 else inclusion
-    if blockers:
-        grown = [b.buffer(c, join_style="mitre") if c > 0 else b for b in blockers]
-        region = region.difference(unary_union(grown))
-    return region
-
-
 def _polygons_of(g: BaseGeometry) -> list[Polygon]:
     if g.is_empty:
         return []
     if isinstance(g, Polygon):
         return [g]
     return [p for p in getattr(g, "geoms", ()) if isinstance(p, Polygon) and not p.is_empty]
+
+
+def _grown(blockers: Sequence[Polygon], c: float) -> list[BaseGeometry]:
+    return [b.buffer(c, join_style="mitre") if c > 0 else b for b in blockers]
+
+
+def _free_region(inclusion: BaseGeometry, grown: Sequence[BaseGeometry], c: float):
+    """``(inside, blocked, free)``: the inclusion shrunk by ``c``, the union of the
+    grown blockers, and the first minus the second."""
+    inside = inclusion.buffer(-c, join_style="mitre") if c > 0 else inclusion
+    if not grown:
+        return inside, shapely.GeometryCollection(), inside
+    blocked = unary_union(list(grown))
+    return inside, blocked, inside.difference(blocked)
 
 
 def _reflex_corners(region: BaseGeometry) -> np.ndarray:
@@ -104,10 +145,111 @@ def _reflex_corners(region: BaseGeometry) -> np.ndarray:
     return np.concatenate(pts) if pts else np.zeros((0, 2))
 
 
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(s, s + c) for s, c in zip(starts, counts)])``, vectorised."""
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    offs = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    return offs + np.arange(total)
+
+
+class _Pieces:
+    """The grown obstacles as convex pieces (non-convex ones triangulated), indexed."""
+
+    def __init__(self, grown: Sequence[BaseGeometry]) -> None:
+        parts: list[Polygon] = []
+        for g in grown:
+            for p in _polygons_of(g):
+                if p.interiors or p.convex_hull.area - p.area > 1e-9 * max(p.area, 1.0):
+                    tri = shapely.constrained_delaunay_triangles(p)
+                    parts.extend(t for t in _polygons_of(tri) if t.area > 0)
+                else:
+                    parts.append(p)
+        self.tree = shapely.STRtree(parts)
+        verts = [np.asarray(p.exterior.coords)[:-1] for p in parts]
+        self.count = np.array([len(v) for v in verts], dtype=np.int64)
+        self.start = np.concatenate([[0], np.cumsum(self.count)[:-1]]).astype(np.int64)
+        self.verts = np.concatenate(verts) if verts else np.zeros((0, 2))
+        self.centre = (
+            np.add.reduceat(self.verts, self.start) / self.count[:, None]
+            if verts
+            else np.zeros((0, 2))
+        )
+
+
+class _Horizon:
+    """For each of ``m`` source points, how far each direction is certainly clear.
+
+    Built from the pieces near each source: seen from a point outside a convex piece,
+    a direction strictly between the piece's extreme vertex directions enters it and
+    leaves it before the distance of its farthest vertex, so a target in that direction
+    and further away is certainly hidden. Directions are binned (:data:`_BINS` per
+    turn); a bin holds the smallest such distance over the cones that contain all of it
+    (``inf``: none), so a lookup is arithmetic and one gather.
+    """
+
+    def __init__(self, src: np.ndarray, pieces: _Pieces | None, radius_m: float) -> None:
+        self.src = np.asarray(src, float).reshape(-1, 2)
+        m = len(self.src)
+        self.far2 = np.full(m * _BINS, np.inf)  # squared distance per (source, bin)
+        self.empty = True
+        if pieces is None or m == 0 or len(pieces.count) == 0:
+            return
+        si, pk = pieces.tree.query(shapely.points(self.src), predicate="dwithin", distance=radius_m)
+        if not len(si):
+            return
+        cnt = pieces.count[pk]
+        first = np.concatenate([[0], np.cumsum(cnt)[:-1]]).astype(np.int64)
+        e = np.repeat(np.arange(len(si)), cnt)
+        d = pieces.verts[_ranges(pieces.start[pk], cnt)] - self.src[si[e]]
+        dc = pieces.centre[pk] - self.src[si]
+        ref = np.arctan2(dc[:, 1], dc[:, 0])
+        rel = (np.arctan2(d[:, 1], d[:, 0]) - ref[e] + math.pi) % _TWO_PI - math.pi
+        lo = np.minimum.reduceat(rel, first)
+        hi = np.maximum.reduceat(rel, first)
+        d2 = np.einsum("ij,ij->i", d, d)
+        far2 = np.maximum.reduceat(d2, first)
+        near2 = np.minimum.reduceat(d2, first)
+        # A source on or in a piece sees it over >= 180 degrees (or sits on a vertex):
+        # no cone from it. Cones are shrunk and distances grown by safety margins.
+        w = _TWO_PI / _BINS
+        start = (ref + lo + _ANGLE_EPS) % _TWO_PI
+        b0 = np.ceil(start / w).astype(np.int64)
+        b1 = np.floor((start + (hi - lo) - 2 * _ANGLE_EPS) / w).astype(np.int64)
+        ok = (hi - lo < math.pi - 1e-6) & (near2 > 1e-18) & (b1 > b0)
+        si, b0, n_bins = si[ok], b0[ok], (b1 - b0)[ok]
+        val = (np.sqrt(far2[ok]) + _FAR_EPS) ** 2
+        # Paint the bins, farthest cone first, so the nearest one is written last.
+        order = np.argsort(-val, kind="stable")
+        si, b0, n_bins, val = si[order], b0[order], n_bins[order], val[order]
+        bins = _ranges(b0, n_bins) % _BINS + np.repeat(si * _BINS, n_bins)
+        self.far2[bins] = np.repeat(val, n_bins)
+        self.empty = False
+
+    def blocked(self, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Whether each segment ``src[s[k]] → t[k]`` certainly meets a grown obstacle."""
+        if self.empty:
+            return np.zeros(len(s), dtype=bool)
+        d = t - self.src[s]
+        ang = np.arctan2(d[:, 1], d[:, 0])
+        b = np.floor(ang * (_BINS / _TWO_PI)).astype(np.int64) % _BINS
+        return np.einsum("ij,ij->i", d, d) > self.far2[s * _BINS + b]
+
+
 @dataclass(frozen=True)
 class _Row:
-    to_corner: np.ndarray  # (V,) straight distance to each visible corner, inf otherwise
-    via: np.ndarray  # (V,) shortest distance to each corner through the graph
+    """What one point sees and how far it is from every corner.
+
+    ``idx`` (k,) the corners it sees, ``d`` (k,) their straight distances; ``via`` (V,)
+    the shortest path length to every corner, ``pred`` (V,) each corner's predecessor on
+    that path (``-1``: reached straight from the point).
+    """
+
+    idx: np.ndarray
+    d: np.ndarray
+    via: np.ndarray
+    pred: np.ndarray
 
 
 class PathPlanner:
@@ -126,7 +268,9 @@ class PathPlanner:
 
     Notes
     -----
-    Instances memoise per-point rows; results do not depend on call order.
+    Instances memoise per-point rows and point-pair distances; results do not depend
+    on call order. ``free`` is the free region (prepared) and ``corners`` the
+    ``(V, 2)`` graph corners.
     """
 
     def __init__(
@@ -143,49 +287,100 @@ class PathPlanner:
                 f"{vertex_offset_m}"
             )
         blockers = [b for b in blockers if not b.is_empty]
-        self.clearance_m = float(clearance_m)
-        self.free = _free_region(inclusion, blockers, clearance_m)
-        shapely.prepare(self.free)
-        corners = _reflex_corners(_free_region(inclusion, blockers, clearance_m + vertex_offset_m))
+        c = float(clearance_m)
+        self.clearance_m = c
+        grown = _grown(blockers, c)
+        self._inside, self._blocked, self.free = _free_region(inclusion, grown, c)
+        for g in (self.free, self._inside, self._blocked):
+            shapely.prepare(g)
+        off = _free_region(inclusion, _grown(blockers, c + vertex_offset_m), c + vertex_offset_m)
+        corners = _reflex_corners(off[2])
         if len(corners):
             corners = corners[self._covers_points(corners)]
         self.corners = corners
-        v = len(corners)
-        dist = np.full((v, v), np.inf)
-        if v:
-            i, j = np.triu_indices(v, k=1)
-            ok = self._visible(corners[i], corners[j])
-            lens = np.linalg.norm(corners[i] - corners[j], axis=1)
-            dist[i[ok], j[ok]] = lens[ok]
-            dist[j[ok], i[ok]] = lens[ok]
-            np.fill_diagonal(dist, 0.0)
-            graph = np.where(np.isfinite(dist), dist, 0.0)
-            self._apsp, self._pred = shortest_path(
-                graph, method="D", directed=False, return_predecessors=True
-            )
-        else:
-            self._apsp = np.zeros((0, 0))
-            self._pred = np.zeros((0, 0), dtype=int)
+        # Connected parts of the free region: no path joins points of different parts.
+        self._parts = _polygons_of(self.free)
+        self._part_tree = shapely.STRtree(self._parts)
+        self._corner_part = self._part_of(corners)
+        self._pieces = _Pieces(grown) if grown else None
+        self._corner_horizon = _Horizon(corners, self._pieces, HORIZON_RADIUS_M)
+        self._edges = self._corner_edges()
         self._rows: dict[tuple[float, float], _Row] = {}
+        self._horizons: dict[tuple[float, float], _Horizon] = {}
         self._index: dict[tuple[float, float], int] = {}
         self._pair = np.zeros((0, 0))
 
+    def _corner_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The visibility graph: ``(i, j, length)`` for every pair of corners in sight."""
+        v = len(self.corners)
+        i, j = np.triu_indices(v, k=1)
+        ok = self._visible(self.corners[i], self.corners[j], src=i, dst=j)
+        i, j = i[ok], j[ok]
+        return i, j, np.linalg.norm(self.corners[j] - self.corners[i], axis=1)
+
     # -- geometry primitives -------------------------------------------------------
     def _covers_points(self, pts: np.ndarray) -> np.ndarray:
+        pts = np.asarray(pts, float).reshape(-1, 2)
         return np.asarray(shapely.covers(self.free, shapely.points(pts)), dtype=bool)
 
-    def _visible(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Whether each straight segment ``a[k] → b[k]`` stays in the free region."""
+    def _visible(
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        *,
+        src: np.ndarray | None = None,
+        dst: np.ndarray | None = None,
+        horizon: _Horizon | None = None,
+        hsrc: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Whether each straight segment ``a[k] → b[k]`` stays in the free region.
+
+        ``src``/``dst``: corner indices of the ends, where they are corners (``-1``
+        where not), so their horizons can settle certain blocks; ``horizon``/``hsrc``:
+        another horizon whose sources ``hsrc[k]`` are the ``a[k]``. A segment is clear
+        when it is inside the shrunk fence and does not meet a grown obstacle; a
+        zero-length one when its point is free.
+        """
         a = np.asarray(a, float).reshape(-1, 2)
         b = np.asarray(b, float).reshape(-1, 2)
-        out = np.zeros(len(a), dtype=bool)
+        n = len(a)
+        out = np.zeros(n, dtype=bool)
         same = np.all(a == b, axis=1)
         if same.any():
             out[same] = self._covers_points(a[same])
-        rest = ~same
-        if rest.any():
-            lines = shapely.linestrings(np.stack([a[rest], b[rest]], axis=1))
-            out[rest] = shapely.covers(self.free, lines)
+        todo = ~same
+        ch = self._corner_horizon
+        for idx, end in ((src, b), (dst, a)):
+            if idx is not None and not ch.empty:
+                k = np.flatnonzero(todo & (idx >= 0))
+                todo[k[ch.blocked(idx[k], end[k])]] = False
+        if horizon is not None and hsrc is not None and not horizon.empty:
+            k = np.flatnonzero(todo & (hsrc >= 0))
+            todo[k[horizon.blocked(hsrc[k], b[k])]] = False
+        rest = np.flatnonzero(todo)
+        out[rest] = self._exact_visible(a[rest], b[rest])
+        return out
+
+    def _exact_visible(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """The exact test of :meth:`_visible` for segments of positive length."""
+        out = np.zeros(len(a), dtype=bool)
+        for s in range(0, len(a), _SEG_CHUNK):
+            lines = shapely.linestrings(
+                np.stack([a[s : s + _SEG_CHUNK], b[s : s + _SEG_CHUNK]], axis=1)
+            )
+            ok = ~shapely.intersects(self._blocked, lines)
+            sub = np.flatnonzero(ok)
+            ok[sub] = shapely.covers(self._inside, lines[sub])
+            out[s : s + _SEG_CHUNK] = ok
+        return out
+
+    def _part_of(self, pts: np.ndarray) -> np.ndarray:
+        """Index of the free part containing each point (``-1``: none)."""
+        pts = np.asarray(pts, float).reshape(-1, 2)
+        out = np.full(len(pts), -1, dtype=np.int64)
+        if len(pts) and self._parts:
+            pi, part = self._part_tree.query(shapely.points(pts), predicate="covered_by")
+            out[pi[::-1]] = part[::-1]  # the lowest part index wins on a shared point
         return out
 
     def is_free(self, points: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
@@ -195,6 +390,12 @@ class PathPlanner:
     def segment_free(self, a: Sequence[float], b: Sequence[float]) -> bool:
         """Whether the straight segment ``a → b`` stays in the free region."""
         return bool(self._visible(np.asarray([a[:2]]), np.asarray([b[:2]]))[0])
+
+    def segments_free(
+        self, a: Sequence[Sequence[float]] | np.ndarray, b: Sequence[Sequence[float]] | np.ndarray
+    ) -> np.ndarray:
+        """Boolean ``(n,)``: which segments ``a[k] → b[k]`` (``(n, 2)`` each) stay free."""
+        return self._visible(np.asarray(a, float), np.asarray(b, float))
 
     def nearest_free(self, point: Sequence[float], *, max_move_m: float) -> tuple[float, float]:
         """``point`` if free, else the nearest free point within ``max_move_m``.
@@ -217,7 +418,7 @@ class PathPlanner:
                 f"position ({p[0]:.2f} E, {p[1]:.2f} N) is {d:.2f} m from free space "
                 f"(clearance {self.clearance_m} m); at most {max_move_m} m can be corrected"
             )
-        # Step a centimetre past the boundary so segments from it stay covered.
+        # Step a centimetre past the boundary so segments from it stay clear.
         for extra in (0.01, 0.001, 0.0):
             s = (d + extra) / d
             cand = (p[0] + (q.x - p[0]) * s, p[1] + (q.y - p[1]) * s)
@@ -225,41 +426,47 @@ class PathPlanner:
                 return cand
         return (q.x, q.y)
 
-    # -- distances -----------------------------------------------------------------
+    # -- rows ----------------------------------------------------------------------
     def _row(self, p: tuple[float, float]) -> _Row:
         row = self._rows.get(p)
         if row is None:
-            row = self._rows_of([p], store=True)[p]
+            row = self._rows_of([p])[p]
         return row
 
-    def _rows_of(
-        self, pts: Sequence[tuple[float, float]], *, store: bool
-    ) -> dict[tuple[float, float], _Row]:
-        """Corner rows of ``pts`` (memoised ones reused; new ones kept if ``store``)."""
+    def _rows_of(self, pts: Sequence[tuple[float, float]]) -> dict[tuple[float, float], _Row]:
+        """Rows of ``pts`` (computed once per point, then memoised)."""
         out = {p: self._rows[p] for p in pts if p in self._rows}
         todo = [p for p in dict.fromkeys(pts) if p not in out]
         if not todo:
             return out
         v = len(self.corners)
-        arr = np.asarray(todo, float)
-        a = np.repeat(arr, v, axis=0)
-        b = np.tile(self.corners, (len(arr), 1))
-        vis = self._visible(a, b).reshape(len(arr), v) if v else np.zeros((len(arr), 0), bool)
-        vis &= self.is_free(arr)[:, None]
-        lens = np.linalg.norm(a - b, axis=1).reshape(len(arr), v)
-        to_c = np.where(vis, lens, np.inf)
-        via = np.empty_like(to_c)
-        for s in range(0, len(arr), _CHUNK):
-            blk = to_c[s : s + _CHUNK]
-            via[s : s + _CHUNK] = (
-                np.min(blk[:, :, None] + self._apsp[None, :, :], axis=1) if v else blk
-            )
+        arr = np.asarray(todo, float).reshape(-1, 2)
+        n = len(arr)
+        free = self.is_free(arr)
+        pi, ci = np.nonzero(np.broadcast_to(free[:, None], (n, v)))
+        hz = _Horizon(arr[free], self._pieces, HORIZON_RADIUS_M)
+        hsrc = np.cumsum(free) - 1  # index of each free point among the horizon's sources
+        vis = self._visible(arr[pi], self.corners[ci], dst=ci, horizon=hz, hsrc=hsrc[pi])
+        pi, ci = pi[vis], ci[vis]
+        dist = np.linalg.norm(arr[pi] - self.corners[ci], axis=1)
+        # One Dijkstra from each new point over the corner graph plus its own edges
+        # (out of the point only, so no path passes through another query point).
+        ei, ej, el = self._edges
+        rows = np.concatenate([ei, ej, v + pi])
+        cols = np.concatenate([ej, ei, ci])
+        graph = csr_matrix((np.concatenate([el, el, dist]), (rows, cols)), shape=(v + n, v + n))
+        via, pred = dijkstra(
+            graph, directed=True, indices=v + np.arange(n), return_predecessors=True
+        )
+        cuts = np.searchsorted(pi, np.arange(n + 1))
         for k, p in enumerate(todo):
-            out[p] = _Row(to_c[k], via[k])
-            if store:
-                self._rows[p] = out[p]
+            pr = pred[k, :v].astype(np.int64)
+            pr[pr >= v] = -1
+            row = _Row(ci[cuts[k] : cuts[k + 1]], dist[cuts[k] : cuts[k + 1]], via[k, :v], pr)
+            out[p] = self._rows[p] = row
         return out
 
+    # -- distances -----------------------------------------------------------------
     def _ids(self, pts: Sequence[tuple[float, float]]) -> np.ndarray:
         """Indices of points in the pair memo (new points get NaN rows and columns)."""
         out = np.empty(len(pts), dtype=int)
@@ -288,9 +495,10 @@ class PathPlanner:
         """Shortest free-path lengths, metres, shape ``(len(a), len(b))``.
 
         ``inf`` where no path exists (either end not free, or different components).
-        ``b`` defaults to ``a``. With ``memo`` the pairs are kept, so asking again
-        (re-planning with the same points) costs a lookup; leave it off for one-off
-        queries (viewpoint candidates) so the memo stays small.
+        ``b`` defaults to ``a``. With ``memo`` the pairs (and both ends' rows) are kept,
+        so asking again (re-planning with the same points) costs a lookup; without it
+        only the rows of ``a`` are kept and ``b`` is reached lazily, which suits one
+        source and many one-off targets (viewpoint candidates).
         """
         pa = [(float(x), float(y)) for x, y in np.asarray(a, float).reshape(-1, 2)]
         pb = (
@@ -299,11 +507,11 @@ class PathPlanner:
             else [(float(x), float(y)) for x, y in np.asarray(b, float).reshape(-1, 2)]
         )
         if not memo:
-            P = np.asarray(pa, float).reshape(-1, 2)
             Q = np.asarray(pb, float).reshape(-1, 2)
-            ai = np.repeat(np.arange(len(P)), len(Q))
-            bi = np.tile(np.arange(len(Q)), len(P))
-            return self._pair_distances(P[ai], Q[bi], store=False).reshape(len(P), len(Q))
+            out = np.empty((len(pa), len(pb)))
+            for k, p in enumerate(pa):
+                out[k] = self._lazy_from(p, Q)
+            return out
         ia, ib = self._ids(pa), self._ids(pb)
         sub = self._pair[np.ix_(ia, ib)]
         rows, cols = np.nonzero(np.isnan(sub))
@@ -312,27 +520,102 @@ class PathPlanner:
             gi, gj = ia[rows], ib[cols]
             key = np.unique(np.stack([np.minimum(gi, gj), np.maximum(gi, gj)], axis=1), axis=0)
             pts = list(self._index)  # insertion order = index order
-            P = np.asarray([pts[k] for k in key[:, 0]], float)
-            Q = np.asarray([pts[k] for k in key[:, 1]], float)
-            d = self._pair_distances(P, Q, store=True)
+            d = self._pair_distances([pts[k] for k in key[:, 0]], [pts[k] for k in key[:, 1]])
             self._pair[key[:, 0], key[:, 1]] = d
             self._pair[key[:, 1], key[:, 0]] = d
             sub = self._pair[np.ix_(ia, ib)]
         return sub.copy()
 
-    def _pair_distances(self, P: np.ndarray, Q: np.ndarray, *, store: bool) -> np.ndarray:
-        """Shortest free-path length for each pair ``P[k] → Q[k]``."""
-        vis = self._visible(P, Q)
-        out = np.where(vis, np.linalg.norm(P - Q, axis=1), np.inf)
+    def _pair_distances(
+        self, P: Sequence[tuple[float, float]], Q: Sequence[tuple[float, float]]
+    ) -> np.ndarray:
+        """Shortest free-path length for each pair ``P[k] → Q[k]`` (rows memoised)."""
+        pa = np.asarray(P, float).reshape(-1, 2)
+        qa = np.asarray(Q, float).reshape(-1, 2)
+        out = np.full(len(pa), np.inf)
+        both = self.is_free(pa) & self.is_free(qa)
+        if not both.any():
+            return out
         if len(self.corners):
-            keys_p = [(float(x), float(y)) for x, y in P]
-            keys_q = [(float(x), float(y)) for x, y in Q]
-            rows = self._rows_of(keys_p + keys_q, store=store)
-            step = 4 * _CHUNK
-            for s in range(0, len(P), step):
-                via = np.stack([rows[p].via for p in keys_p[s : s + step]])
-                to_q = np.stack([rows[q].to_corner for q in keys_q[s : s + step]])
-                out[s : s + step] = np.minimum(out[s : s + step], np.min(via + to_q, axis=1))
+            rows = self._rows_of([*P, *Q])
+            # Via corners: min over the corners q sees of (p's path there + last leg),
+            # grouped by q so each group is one gather.
+            groups: dict[tuple[float, float], list[int]] = {}
+            for k in np.flatnonzero(both).tolist():
+                groups.setdefault(Q[k], []).append(k)
+            for q, ks in groups.items():
+                rq = rows[q]
+                if len(rq.idx):
+                    via = np.stack([rows[P[k]].via[rq.idx] for k in ks])
+                    out[ks] = np.min(via + rq.d[None, :], axis=1)
+        straight = np.linalg.norm(pa - qa, axis=1)
+        test = np.flatnonzero(both & (straight < out))
+        if len(test):
+            uniq, inv = np.unique(pa[test], axis=0, return_inverse=True)
+            hz = _Horizon(uniq, self._pieces, HORIZON_RADIUS_M)
+            vis = self._visible(pa[test], qa[test], horizon=hz, hsrc=inv.reshape(-1))
+            out[test[vis]] = straight[test[vis]]
+        return out
+
+    def _lazy_from(self, p: tuple[float, float], Q: np.ndarray) -> np.ndarray:
+        """Shortest lengths from ``p`` to each of ``Q`` ``(m, 2)`` without their rows.
+
+        Every way to reach a target is straight from ``p`` or via a corner ``c`` (the
+        path to ``c`` + the last straight leg). The ways whose last leg is certainly
+        blocked are screened out with the horizons of both ends; the rest are tested
+        exactly in increasing total length, and the first clear one is the answer.
+        """
+        m, v = len(Q), len(self.corners)
+        out = np.full(m, np.inf)
+        if m == 0 or not self.is_free([p])[0]:
+            return out
+        part = self._part_of(Q)
+        # A target in another part of the free region (or in none) is out of reach.
+        live = np.flatnonzero((part >= 0) & (part == self._part_of(np.asarray([p]))[0]))
+        if not len(live):
+            return out
+        hz = self._horizons.get(p)
+        if hz is None:
+            hz = self._horizons[p] = _Horizon(np.asarray([p]), self._pieces, HORIZON_RADIUS_M)
+        hq = _Horizon(Q, self._pieces, _TARGET_HORIZON_RADIUS_M)
+        # Option k = 0: straight from p; k = 1 + c: via corner c.
+        qi = live
+        ki = np.zeros(len(live), dtype=np.int64)
+        if v:
+            via = self._row(p).via
+            cq, cc = np.nonzero(
+                np.isfinite(via)[None, :] & (self._corner_part[None, :] == part[live, None])
+            )
+            cq = live[cq]
+            qi, ki = np.concatenate([qi, cq]), np.concatenate([ki, cc + 1])
+        starts = np.vstack([np.asarray(p)[None, :], self.corners])  # where option k starts
+        sure = hq.blocked(qi, starts[ki])
+        k = np.flatnonzero(~sure & (ki > 0))
+        sure[k] = self._corner_horizon.blocked(ki[k] - 1, Q[qi[k]])
+        k = np.flatnonzero(~sure & (ki == 0))
+        sure[k] = hz.blocked(np.zeros(len(k), dtype=np.int64), Q[qi[k]])
+        qi, ki = qi[~sure], ki[~sure]
+        leg = np.linalg.norm(Q[qi] - starts[ki], axis=1)
+        val = leg + (np.concatenate([[0.0], self._row(p).via])[ki] if v else 0.0)
+        order = np.lexsort((ki, val, qi))  # by target, then by length
+        qi, ki, val = qi[order], ki[order], val[order]
+        # Test exactly in length order, 2, 4, 8 ... options per target at a time.
+        head = np.flatnonzero(np.concatenate([[True], qi[1:] != qi[:-1]])) if len(qi) else qi
+        rank = np.arange(len(qi)) - np.repeat(head, np.diff(np.append(head, len(qi))))
+        open_ = np.zeros(m, dtype=bool)
+        open_[live] = True
+        j, step = 0, 2
+        while True:
+            sel = np.flatnonzero((rank >= j) & (rank < j + step) & open_[qi])
+            if not len(sel):
+                break
+            ok = self._exact_visible(starts[ki[sel]], Q[qi[sel]])
+            # Options are sorted, so the shortest clear one is the answer.
+            best = np.full(m, np.inf)
+            np.minimum.at(best, qi[sel[ok]], val[sel[ok]])
+            out = np.where(np.isfinite(best), best, out)
+            open_ &= ~np.isfinite(best)
+            j, step = j + step, 2 * step
         return out
 
     def distance(self, a: Sequence[float], b: Sequence[float]) -> float:
@@ -355,17 +638,15 @@ class PathPlanner:
         if not len(self.corners):
             return None
         rp, rq = self._row(p), self._row(q)
-        total = rp.via + rq.to_corner
-        end = int(np.argmin(total))
-        if not np.isfinite(total[end]):
+        if not len(rq.idx):
             return None
-        start = int(np.argmin(rp.to_corner + self._apsp[:, end]))
-        chain = [end]
-        while chain[-1] != start:
-            prev = int(self._pred[start, chain[-1]])
-            if prev < 0:  # pragma: no cover - scipy marks unreachable as -9999
-                return None
-            chain.append(prev)
+        total = rp.via[rq.idx] + rq.d
+        k = int(np.argmin(total))
+        if not np.isfinite(total[k]):
+            return None
+        chain = [int(rq.idx[k])]
+        while rp.pred[chain[-1]] >= 0:
+            chain.append(int(rp.pred[chain[-1]]))
         chain.reverse()
-        mids = tuple((float(self.corners[k, 0]), float(self.corners[k, 1])) for k in chain)
+        mids = tuple((float(self.corners[i, 0]), float(self.corners[i, 1])) for i in chain)
         return (p, *mids, q)

@@ -37,7 +37,7 @@ from coglance.errors import PlanningError
 from fleet.geo import Geofence, Obstacles
 from fleet.paths import PathPlanner, fence_blockers, fence_inclusion
 from fleet.tasks import Robot, RobotKind, Task
-from fleet.viewpoints import GroundView, Sweep, aerial_sweep, ground_viewpoint
+from fleet.viewpoints import GroundView, SightIndex, Sweep, aerial_sweep, ground_viewpoint
 
 __all__ = [
     "BIG",
@@ -118,6 +118,7 @@ class TravelModel:
         self.site = site
         self._planners: dict[tuple[object, ...], PathPlanner] = {}
         self._visits: dict[tuple[str, str], Visit] = {}
+        self._sight: SightIndex | None = None
 
     def planner(self, robot: Robot) -> PathPlanner:
         """The robot's free space (shared by robots with the same key)."""
@@ -190,6 +191,8 @@ class TravelModel:
             length = sweep.path_length_m
             service_s = length / robot.speed_m_s + robot.hold_s * len(sweep.viewpoints)
             return Visit(location_en=loc, service_m=length, service_s=service_s, sweep=sweep)
+        if self._sight is None:
+            self._sight = SightIndex(self.site.obstacles)
         gv = ground_viewpoint(
             task.footprint,
             task.target_en,
@@ -197,6 +200,7 @@ class TravelModel:
             ground=planner,
             obstacles=self.site.obstacles,
             start_en=approach_from,
+            sight=self._sight,
         )
         if gv.viewpoint is None:
             return Visit(location_en=None, ground=gv, unusable=gv.reason)

@@ -42,11 +42,17 @@ __all__ = [
     "DroppedViewpoint",
     "GroundView",
     "MovedViewpoint",
+    "SightIndex",
     "Sweep",
     "aerial_sweep",
     "ground_viewpoint",
     "sweep_radius_m",
 ]
+
+
+# Obstacles this much beyond the reach of the sight lines are still merged in (the
+# union and the 1 cm erosion then see the same shapes near every sight line).
+_SIGHT_MARGIN_M = 0.5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -303,7 +309,7 @@ def _cut_unflyable_chords(
     if n < 2:
         return kept, True, []
     pts = np.array([p for _, p in kept])
-    ok = air._visible(pts, np.roll(pts, -1, axis=0))  # chord k: k -> k+1
+    ok = air.segments_free(pts, np.roll(pts, -1, axis=0))  # chord k: k -> k+1
     if n == 2:
         ok[1] = ok[0]
     bad = [k for k in range(n) if not ok[k]]
@@ -353,14 +359,34 @@ class GroundView:
     approach_m: float | None = None
 
 
-def _sight_blockers(obstacles: Obstacles, footprint: Polygon) -> BaseGeometry:
-    """Obstacles that hide the footprint: their part outside it, shrunk 1 cm so that
-    grazing a corner does not count as blocked."""
-    if not len(obstacles):
-        return shapely.GeometryCollection()
-    g = unary_union([o.polygon for o in obstacles]).difference(footprint).buffer(-0.01)
-    shapely.prepare(g)
-    return g
+class SightIndex:
+    """The obstacle layer indexed for line-of-sight tests around one footprint at a time.
+
+    Build it once per obstacle layer (a :class:`fleet.routing_costs.TravelModel` does)
+    and pass it to :func:`ground_viewpoint`; the blockers of a footprint are then made
+    from the obstacles near it instead of the whole layer. Sight lines never leave the
+    footprint's hull grown by the largest standoff, and the 1 cm erosion only looks
+    1 cm around a point, so the near obstacles give the same blockers there.
+    """
+
+    def __init__(self, obstacles: Obstacles) -> None:
+        self._polygons = [o.polygon for o in obstacles]
+        self._tree = shapely.STRtree(self._polygons)
+
+    def blockers(
+        self, footprint: Polygon, target_en: Sequence[float], reach_m: float
+    ) -> BaseGeometry:
+        """Obstacles that hide ``footprint`` from up to ``reach_m`` away: their part
+        outside it, shrunk 1 cm so that grazing a corner does not count as blocked."""
+        if not self._polygons:
+            return shapely.GeometryCollection()
+        hull = shapely.union(footprint, shapely.Point(target_en[:2])).convex_hull
+        near = np.sort(self._tree.query(hull.buffer(reach_m + _SIGHT_MARGIN_M)))
+        if not len(near):
+            return shapely.GeometryCollection()
+        g = unary_union([self._polygons[k] for k in near]).difference(footprint).buffer(-0.01)
+        shapely.prepare(g)
+        return g
 
 
 def _line_of_sight(cands: np.ndarray, samples: np.ndarray, blockers: BaseGeometry) -> np.ndarray:
@@ -384,6 +410,7 @@ def ground_viewpoint(
     sight_samples: int = 16,
     max_standoff_factor: float = 3.0,
     standoff_step_m: float = 1.0,
+    sight: SightIndex | None = None,
 ) -> GroundView:
     """The ground robot's viewpoint on one target.
 
@@ -407,6 +434,9 @@ def ground_viewpoint(
     max_standoff_factor, standoff_step_m
         If no candidate at ``standoff_m`` is usable, rings further out by the step
         are tried up to ``standoff_m * max_standoff_factor``.
+    sight
+        ``obstacles`` indexed (:class:`SightIndex`); built here when not given. Pass
+        one when choosing many viewpoints on the same layer.
     """
     if robot.kind is not RobotKind.GROUND:
         raise PlanningError(f"robot {robot.robot_id!r} is not a ground robot")
@@ -425,10 +455,11 @@ def ground_viewpoint(
             [t],
         ]
     )
-    blockers = _sight_blockers(obstacles, footprint)
     standoffs = np.arange(
         robot.standoff_m, robot.standoff_m * max_standoff_factor + 1e-9, standoff_step_m
     )
+    if sight is None:
+        sight = SightIndex(obstacles)
     reason = "no candidate point around the footprint is clear of obstacles inside the fence"
     for d in standoffs:
         grown = footprint.buffer(float(d), quad_segs=8).exterior
@@ -440,23 +471,32 @@ def ground_viewpoint(
         if not free.any():
             continue
         cands = cands[free]
-        approach = ground.distances([start_en[:2]], cands)[0]
-        reach = np.isfinite(approach)
-        if not reach.any():
-            reason = (
-                "every clear candidate point is unreachable from the robot's position "
-                f"({start_en[0]:.1f} E, {start_en[1]:.1f} N)"
-            )
+        frac = _line_of_sight(cands, samples, sight.blockers(footprint, t, float(d)))
+        # The choice is the most-seeing reachable candidate, then the shortest approach
+        # (then the first). Approaches are computed best-seeing group first, and only
+        # as far as needed.
+        level = np.round(frac, 9)
+        approach = np.full(len(cands), np.nan)
+        k = -1
+        for lev in np.unique(level[level > 0])[::-1]:
+            grp = np.flatnonzero(level == lev)
+            approach[grp] = ground.distances([start_en[:2]], cands[grp])[0]
+            ok = grp[np.isfinite(approach[grp])]
+            if len(ok):
+                k = int(ok[np.lexsort((ok, approach[ok]))[0]])
+                break
+        if k < 0:
+            rest = np.flatnonzero(np.isnan(approach))
+            if len(rest):
+                approach[rest] = ground.distances([start_en[:2]], cands[rest])[0]
+            if not np.isfinite(approach).any():
+                reason = (
+                    "every clear candidate point is unreachable from the robot's position "
+                    f"({start_en[0]:.1f} E, {start_en[1]:.1f} N)"
+                )
+            else:
+                reason = "no reachable candidate point has a line of sight to the footprint"
             continue
-        cands, approach = cands[reach], approach[reach]
-        sight = _line_of_sight(cands, samples, blockers)
-        seen = sight > 0
-        if not seen.any():
-            reason = "no reachable candidate point has a line of sight to the footprint"
-            continue
-        cands, approach, sight = cands[seen], approach[seen], sight[seen]
-        order = np.lexsort((np.arange(len(cands)), approach, -np.round(sight, 9)))
-        k = int(order[0])
         p = (float(cands[k, 0]), float(cands[k, 1]))
         vp = Viewpoint(
             e_m=p[0], n_m=p[1], alt_m=0.0, yaw_deg=bearing_deg(p, t), hold_s=robot.hold_s
@@ -464,7 +504,7 @@ def ground_viewpoint(
         return GroundView(
             viewpoint=vp,
             standoff_m=float(d),
-            line_of_sight=float(sight[k]),
+            line_of_sight=float(frac[k]),
             approach_m=float(approach[k]),
         )
     return GroundView(
