@@ -1,14 +1,22 @@
-"""Routing benchmark: solve time and cost of the HVRP backends, and re-plan latency.
+"""Routing benchmark: first-solve time, solver cost per backend, and re-plan latency.
 
-Instances live on the construction-site mission (fence with the crane exclusion zone,
-obstacles, the mission's drone and quadruped at their starts). Occlusion footprints
-(2–6 m rectangles, random orientation) are scattered over free ground with the paper's
-label mix (either 54.7 %, ground 32.2 %, both 13.1 %); a ``both`` occlusion makes two
-nodes, and N counts nodes. For each N and seed every backend/limit is run on the same
-instance; the gap is to the best cost any run found (including the long runs) and, at
-N = 10, to the exact optimum (Held-Karp).
+Instances live on the construction-site mission: its fence with the crane exclusion
+zone, its real obstacle layer (``obstacles.geojson``, ~175 walls, shelters, trunks,
+containers, cones …), and the mission's drone and quadruped at their starts. Occlusion
+footprints (2–6 m rectangles, random orientation) are scattered over free ground with
+the paper's label mix (either 54.7 %, ground 32.2 %, both 13.1 %); a ``both`` occlusion
+makes two nodes, and N counts nodes. The first-solve table also runs the simulated
+world's own occlusions (``sim.World.generate`` for the mission, ~110 nodes).
+
+* first solve: a fresh problem (nothing memoised), so the time includes the free-space
+  planners, every viewpoint and the distance matrices, then OR-Tools GLS for 1 s.
+* solvers: for each N and seed every backend/limit is run on the same instance (memo
+  warm); the gap is to the best cost any run found (including the long runs) and, at
+  N = 10, to the exact optimum (Held-Karp).
+* re-plan: a 50-node plan in progress gets one new request.
 
 Run:  PYTHONPATH=$PWD OMP_NUM_THREADS=1 python bench/routing.py [--seeds 3] [--long-s 30]
+      [--only first|solvers|makespan|replan|ortools]
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import shapely
 from shapely import affinity
 from shapely.geometry import box
 
@@ -76,7 +85,10 @@ def site_and_robots() -> tuple[Site, tuple[Robot, ...]]:
 def occlusions(site: Site, n_nodes: int, seed: int) -> list[OcclusionTarget]:
     rng = np.random.default_rng(seed)
     lo_e, lo_n, hi_e, hi_n = site.fence.bounds
-    grown = site.obstacles.buffered(1.0)
+    grown = site.obstacles.buffered(1.0).union()
+    shapely.prepare(grown)
+    inner = site.fence.region.buffer(-3.0)
+    shapely.prepare(inner)
     out: list[OcclusionTarget] = []
     nodes = 0
     labels = [lab for lab, _ in MIX]
@@ -87,7 +99,7 @@ def occlusions(site: Site, n_nodes: int, seed: int) -> list[OcclusionTarget]:
         fp = affinity.rotate(
             box(c[0] - w / 2, c[1] - h / 2, c[0] + w / 2, c[1] + h / 2), rng.uniform(0, 180)
         )
-        if not site.fence.region.buffer(-3.0).covers(fp) or grown.union().intersects(fp):
+        if not inner.covers(fp) or grown.intersects(fp):
             continue
         label = labels[int(rng.choice(3, p=probs / probs.sum()))]
         if label is PlatformLabel.BOTH and nodes + 2 > n_nodes:
@@ -95,6 +107,63 @@ def occlusions(site: Site, n_nodes: int, seed: int) -> list[OcclusionTarget]:
         out.append(OcclusionTarget(occlusion_id=f"o{len(out)}", footprint=fp, label=label))
         nodes += 2 if label is PlatformLabel.BOTH else 1
     return out
+
+
+def world_occlusions(site: Site) -> list[OcclusionTarget]:
+    """The simulated world's occlusions inside the fence (the mission's own scene)."""
+    from sim.world import World
+
+    spec = load_mission(REPO / "missions" / "construction-site")
+    world = World.generate(spec)
+    return [
+        OcclusionTarget(occlusion_id=o.occluder_id, footprint=o.footprint, label=o.label)
+        for o in world.occlusions
+        if site.fence.contains(tuple(o.footprint.centroid.coords[0]))
+    ]
+
+
+def bench_first_solve(site: Site, robots: tuple[Robot, ...], seeds: int) -> None:
+    """Cold first solves: planners, viewpoints and matrices included, then GLS 1 s."""
+    params = SolveParams(time_limit_s=1.0)
+    cases: list[tuple[str, list[list[OcclusionTarget]]]] = [
+        ("50 random", [occlusions(site, 50, s) for s in range(seeds)]),
+        ("110 random", [occlusions(site, 110, s) for s in range(seeds)]),
+        ("sim world", [world_occlusions(site)] * seeds),
+        ("200 random", [occlusions(site, 200, s) for s in range(seeds)]),
+    ]
+    rows = []
+    for name, instances in cases:
+        geo, total, nodes = [], [], 0
+        for occ in instances:
+            tasks = build_tasks(occ)
+            nodes = len(tasks)
+            t = time.perf_counter()
+            matrices(Problem(tasks=tasks, robots=robots, site=site))  # a fresh memo
+            geo.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            solve(Problem(tasks=tasks, robots=robots, site=site), params)  # another
+            total.append(time.perf_counter() - t)
+        rows.append(
+            [
+                name,
+                str(nodes),
+                f"{statistics.median(geo) * 1000:.0f}",
+                f"{max(geo) * 1000:.0f}",
+                f"{statistics.median(total) * 1000:.0f}",
+                f"{max(total) * 1000:.0f}",
+            ]
+        )
+        print(f"  first solve {name} done", file=sys.stderr, flush=True)
+    print(
+        f"\nFirst solve from scratch ({seeds} runs each; geometry = planners + viewpoints + "
+        "matrices; total = solve() incl. geometry, OR-Tools GLS 1 s, routes)\n"
+    )
+    print(
+        table(
+            rows,
+            ["instance", "N", "geometry ms", "max", "total ms", "max"],
+        )
+    )
 
 
 def timed(problem: Problem, params: SolveParams) -> tuple[Plan, float]:
@@ -329,7 +398,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3, help="instances per N (default 3)")
     ap.add_argument("--long-s", type=float, default=30.0, help="reference run length, s")
-    ap.add_argument("--only", choices=("solvers", "makespan", "replan", "ortools"), default=None)
+    ap.add_argument(
+        "--only", choices=("first", "solvers", "makespan", "replan", "ortools"), default=None
+    )
     ap.add_argument("--png", type=Path, default=None, help="write a 50-node route map here")
     args = ap.parse_args(argv)
     site, robots = site_and_robots()
@@ -337,6 +408,8 @@ def main(argv: list[str] | None = None) -> int:
         f"site: construction-site, fence {site.fence.area_m2:.0f} m², "
         f"{len(site.obstacles)} obstacles"
     )
+    if args.only in (None, "first"):
+        bench_first_solve(site, robots, args.seeds)
     if args.only in (None, "solvers"):
         bench_solvers(site, robots, args.seeds, args.long_s)
     if args.only in (None, "makespan"):

@@ -62,9 +62,11 @@ __all__ = ["HORIZON_RADIUS_M", "PathPlanner", "fence_blockers", "fence_inclusion
 _CIRCLE_SIDES = 16
 #: Obstacles this close to a source point take part in its certain-block test, metres
 #: (further ones would rarely be the first thing a segment hits).
-HORIZON_RADIUS_M = 20.0
+HORIZON_RADIUS_M = 12.0
 # ... and around a one-off target of a lazy query (only its nearest blockers matter).
 _TARGET_HORIZON_RADIUS_M = 8.0
+# Ranks of the options screened in the successive windows of a lazy query.
+_LAZY_WINDOWS = (48, 256)
 # Segments per shapely call (bounds temporary memory).
 _SEG_CHUNK = 65536
 # Safety margins of the certain-block test (radians, metres): a cone is shrunk and its
@@ -232,9 +234,26 @@ class _Horizon:
         if self.empty:
             return np.zeros(len(s), dtype=bool)
         d = t - self.src[s]
-        ang = np.arctan2(d[:, 1], d[:, 0])
-        b = np.floor(ang * (_BINS / _TWO_PI)).astype(np.int64) % _BINS
-        return np.einsum("ij,ij->i", d, d) > self.far2[s * _BINS + b]
+        return np.einsum("ij,ij->i", d, d) > self.far2[s * _BINS + _bin_of(d)]
+
+    def blocked_both(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Whether each segment between sources ``i[k]`` and ``j[k]`` is certainly
+        blocked, judged from either end (one direction computation serves both)."""
+        if self.empty:
+            return np.zeros(len(i), dtype=bool)
+        d = self.src[j] - self.src[i]
+        d2 = np.einsum("ij,ij->i", d, d)
+        b = _bin_of(d)
+        # The reverse direction is half a turn round; a bin boundary rounding the other
+        # way stays far inside the cones' safety margin.
+        back = (b + _BINS // 2) % _BINS
+        return (d2 > self.far2[i * _BINS + b]) | (d2 > self.far2[j * _BINS + back])
+
+
+def _bin_of(d: np.ndarray) -> np.ndarray:
+    """Direction bin of each ``(k, 2)`` vector (``[0, _BINS)``, counter-clockwise from east)."""
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    return np.floor(ang * (_BINS / _TWO_PI)).astype(np.int64) % _BINS
 
 
 @dataclass(frozen=True)
@@ -314,7 +333,9 @@ class PathPlanner:
         """The visibility graph: ``(i, j, length)`` for every pair of corners in sight."""
         v = len(self.corners)
         i, j = np.triu_indices(v, k=1)
-        ok = self._visible(self.corners[i], self.corners[j], src=i, dst=j)
+        k = np.flatnonzero(~self._corner_horizon.blocked_both(i, j))
+        i, j = i[k], j[k]
+        ok = self._visible(self.corners[i], self.corners[j])
         i, j = i[ok], j[ok]
         return i, j, np.linalg.norm(self.corners[j] - self.corners[i], axis=1)
 
@@ -561,9 +582,10 @@ class PathPlanner:
         """Shortest lengths from ``p`` to each of ``Q`` ``(m, 2)`` without their rows.
 
         Every way to reach a target is straight from ``p`` or via a corner ``c`` (the
-        path to ``c`` + the last straight leg). The ways whose last leg is certainly
-        blocked are screened out with the horizons of both ends; the rest are tested
-        exactly in increasing total length, and the first clear one is the answer.
+        path to ``c`` + the last straight leg); its length is known before its last leg
+        is tested. Ways are taken in increasing length, a window at a time: those whose
+        last leg is certainly blocked (horizons of both ends) are dropped, the rest
+        tested exactly, and the first clear one is the answer.
         """
         m, v = len(Q), len(self.corners)
         out = np.full(m, np.inf)
@@ -577,45 +599,62 @@ class PathPlanner:
         hz = self._horizons.get(p)
         if hz is None:
             hz = self._horizons[p] = _Horizon(np.asarray([p]), self._pieces, HORIZON_RADIUS_M)
-        hq = _Horizon(Q, self._pieces, _TARGET_HORIZON_RADIUS_M)
-        # Option k = 0: straight from p; k = 1 + c: via corner c.
-        qi = live
-        ki = np.zeros(len(live), dtype=np.int64)
+        # Option 0: straight from p; option 1 + c: via corner c. Lengths (m, 1 + V).
+        starts = np.vstack([np.asarray(p)[None, :], self.corners])
+        dx = Q[:, 0, None] - starts[None, :, 0]
+        dy = Q[:, 1, None] - starts[None, :, 1]
+        opt = np.hypot(dx, dy)
         if v:
-            via = self._row(p).via
-            cq, cc = np.nonzero(
-                np.isfinite(via)[None, :] & (self._corner_part[None, :] == part[live, None])
-            )
-            cq = live[cq]
-            qi, ki = np.concatenate([qi, cq]), np.concatenate([ki, cc + 1])
-        starts = np.vstack([np.asarray(p)[None, :], self.corners])  # where option k starts
-        sure = hq.blocked(qi, starts[ki])
-        k = np.flatnonzero(~sure & (ki > 0))
-        sure[k] = self._corner_horizon.blocked(ki[k] - 1, Q[qi[k]])
-        k = np.flatnonzero(~sure & (ki == 0))
-        sure[k] = hz.blocked(np.zeros(len(k), dtype=np.int64), Q[qi[k]])
-        qi, ki = qi[~sure], ki[~sure]
-        leg = np.linalg.norm(Q[qi] - starts[ki], axis=1)
-        val = leg + (np.concatenate([[0.0], self._row(p).via])[ki] if v else 0.0)
-        order = np.lexsort((ki, val, qi))  # by target, then by length
-        qi, ki, val = qi[order], ki[order], val[order]
-        # Test exactly in length order, 2, 4, 8 ... options per target at a time.
-        head = np.flatnonzero(np.concatenate([[True], qi[1:] != qi[:-1]])) if len(qi) else qi
-        rank = np.arange(len(qi)) - np.repeat(head, np.diff(np.append(head, len(qi))))
-        open_ = np.zeros(m, dtype=bool)
-        open_[live] = True
-        j, step = 0, 2
-        while True:
-            sel = np.flatnonzero((rank >= j) & (rank < j + step) & open_[qi])
-            if not len(sel):
+            opt[:, 1:] += self._row(p).via[None, :]
+            opt[:, 1:][self._corner_part[None, :] != part[:, None]] = np.inf
+        hq: _Horizon | None = None
+        done = np.ones(m, dtype=bool)
+        done[live] = False
+        done[~np.isfinite(opt).any(axis=1)] = True
+        prev = np.full(m, -np.inf)  # options up to this length are tested
+        for hi in (*_LAZY_WINDOWS, v + 1):
+            rows = np.flatnonzero(~done)
+            if not len(rows):
                 break
-            ok = self._exact_visible(starts[ki[sel]], Q[qi[sel]])
-            # Options are sorted, so the shortest clear one is the answer.
-            best = np.full(m, np.inf)
-            np.minimum.at(best, qi[sel[ok]], val[sel[ok]])
-            out = np.where(np.isfinite(best), best, out)
-            open_ &= ~np.isfinite(best)
-            j, step = j + step, 2 * step
+            # This window: the options longer than the last window's and at most as
+            # long as the hi-th shortest (all ties included), in order of length.
+            sub = opt[rows]
+            top = (
+                np.partition(sub, hi - 1, axis=1)[:, hi - 1]
+                if hi < v + 1
+                else np.full(len(rows), np.inf)
+            )
+            r, c = np.nonzero((sub > prev[rows, None]) & (sub <= top[:, None]))
+            order = np.lexsort((c, sub[r, c], r))
+            tq, tk = rows[r[order]], c[order]
+            prev[rows] = top
+            spent = rows[~np.isfinite(top)]  # nothing left after this window
+            # Drop the certain blocks, judged from both ends of the last leg.
+            if hq is None:
+                hq = _Horizon(Q, self._pieces, _TARGET_HORIZON_RADIUS_M)
+            sure = hq.blocked(tq, starts[tk])
+            k = np.flatnonzero(~sure & (tk > 0))
+            sure[k] = self._corner_horizon.blocked(tk[k] - 1, Q[tq[k]])
+            k = np.flatnonzero(~sure & (tk == 0))
+            sure[k] = hz.blocked(np.zeros(len(k), dtype=np.int64), Q[tq[k]])
+            tq, tk = tq[~sure], tk[~sure]
+            # Test the rest exactly in rank order, 2, 4, 8 ... per target at a time.
+            head = np.flatnonzero(np.concatenate([[True], tq[1:] != tq[:-1]])) if len(tq) else tq
+            nth = np.arange(len(tq)) - np.repeat(head, np.diff(np.append(head, len(tq))))
+            j, step = 0, 2
+            while True:
+                sel = np.flatnonzero((nth >= j) & (nth < j + step) & ~done[tq])
+                if not len(sel):
+                    break
+                ok = sel[self._exact_visible(starts[tk[sel]], Q[tq[sel]])]
+                # Options are in rank order, so the shortest clear one is the answer.
+                best = np.full(m, np.inf)
+                np.minimum.at(best, tq[ok], opt[tq[ok], tk[ok]])
+                hit = np.isfinite(best)
+                out[hit] = best[hit]
+                done |= hit
+                j, step = j + step, 2 * step
+            done[spent] = True
         return out
 
     def distance(self, a: Sequence[float], b: Sequence[float]) -> float:

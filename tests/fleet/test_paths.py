@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,16 +14,24 @@ from shapely.geometry import LineString, box
 from coglance.errors import PlanningError
 from fleet.geo import Geofence, Obstacle, Obstacles
 from fleet.paths import PathPlanner, fence_blockers, fence_inclusion
+from mission.spec import load_mission
+from tests.fleet.path_reference import BruteForcePaths, random_scene
 from tests.fleet.routing_scenarios import walled_yard
+
+REPO = Path(__file__).resolve().parents[2]
 
 R = 0.5
 
 
 def ground_planner(site) -> PathPlanner:
+    return planner_for(site.fence, site.obstacles)
+
+
+def planner_for(fence: Geofence, obstacles: Obstacles, radius: float = R) -> PathPlanner:
     return PathPlanner(
-        inclusion=fence_inclusion(site.fence),
-        blockers=[*fence_blockers(site.fence), *(o.polygon for o in site.obstacles)],
-        clearance_m=R,
+        inclusion=fence_inclusion(fence),
+        blockers=[*fence_blockers(fence), *(o.polygon for o in obstacles)],
+        clearance_m=radius,
     )
 
 
@@ -111,8 +120,9 @@ def test_paths_never_touch_grown_obstacles_and_match_their_length(boxes, a, b) -
     )
     path = pp.path(a, b)
     d = pp.distance(a, b)
+    ref = BruteForcePaths(pp).distances([a], [b])[0, 0]
     if path is None:
-        assert np.isinf(d)
+        assert np.isinf(d) and np.isinf(ref)
         return
     line = LineString(path) if len(set(path)) > 1 else None
     if line is not None:
@@ -120,3 +130,55 @@ def test_paths_never_touch_grown_obstacles_and_match_their_length(boxes, a, b) -
         assert fence.region.covers(line)
         assert line.length == pytest.approx(d, abs=1e-6)
     assert d >= math.dist(a, b) - 1e-9
+    assert d == pytest.approx(ref, abs=1e-6)  # never longer (nor shorter) than brute force
+
+
+def free_points(pp: PathPlanner, rng: np.random.Generator, n: int, lo, hi) -> np.ndarray:
+    pts = rng.uniform(lo, hi, size=(4 * n, 2))
+    return pts[pp.is_free(pts)][:n]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_distances_and_paths_equal_the_brute_force_visibility_graph(seed) -> None:
+    fence, obstacles = random_scene(seed)
+    pp = planner_for(fence, obstacles)
+    rng = np.random.default_rng(100 + seed)
+    pts = free_points(pp, rng, 14, (0.5, 0.5), (49.5, 49.5))
+    ref = BruteForcePaths(pp).distances(pts, pts)
+    memo = pp.distances(pts, memo=True)
+    lazy = np.vstack([pp.distances([p], pts) for p in pts])  # one source, many targets
+    for got in (memo, lazy):
+        assert np.array_equal(np.isinf(got), np.isinf(ref))
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(got[fin], ref[fin], rtol=0, atol=1e-6)
+    grown = obstacles.buffered(R).union()
+    for i in range(0, len(pts) - 1, 2):
+        path = pp.path(pts[i], pts[i + 1])
+        if path is None:
+            assert np.isinf(ref[i, i + 1])
+            continue
+        line = LineString(path)
+        assert line.length == pytest.approx(ref[i, i + 1], abs=1e-6)
+        assert not line.intersects(grown) and fence.region.covers(line)
+
+
+@pytest.mark.slow
+def test_on_the_construction_site_layer_distances_equal_the_brute_force_graph() -> None:
+    spec = load_mission(REPO / "missions" / "construction-site")
+    assert len(spec.obstacles) > 100  # the real layer: walls, shelters, trunks, cones ...
+    pp = planner_for(spec.geofence, spec.obstacles)
+    rng = np.random.default_rng(7)
+    lo, hi = spec.geofence.bounds[:2], spec.geofence.bounds[2:]
+    pts = free_points(pp, rng, 24, lo, hi)
+    # points a centimetre off a grown obstacle, where a robot is put back on free space
+    near = [pp.nearest_free(p, max_move_m=5.0) for p in rng.uniform(lo, hi, size=(40, 2))[:8]]
+    pts = np.vstack([pts, near])
+    ref = BruteForcePaths(pp).distances(pts, pts)
+    memo = pp.distances(pts, memo=True)
+    lazy = pp.distances(pts[:3], pts)
+    assert np.isfinite(ref).mean() > 0.9
+    for got in (memo, lazy):
+        want = ref[: len(got)]
+        assert np.array_equal(np.isinf(got), np.isinf(want))
+        fin = np.isfinite(want)
+        np.testing.assert_allclose(got[fin], want[fin], rtol=0, atol=1e-6)

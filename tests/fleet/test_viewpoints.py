@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,9 @@ from coglance.errors import PlanningError
 from fleet.geo import Geofence, Obstacle, Obstacles, bearing_deg
 from fleet.routing import Site, SolveParams, solve
 from fleet.routing_costs import TravelModel
-from fleet.viewpoints import aerial_sweep, ground_viewpoint, sweep_radius_m
+from fleet.viewpoints import SightIndex, aerial_sweep, ground_viewpoint, sweep_radius_m
+from mission.spec import load_mission
+from tests.fleet.path_reference import BruteForcePaths, random_scene, reference_ground_viewpoint
 from tests.fleet.routing_scenarios import (
     drone,
     open_field,
@@ -174,3 +177,91 @@ def test_every_planned_viewpoint_is_inside_the_fence_and_clear_of_obstacles(seed
                 assert yaw_error_deg(vp, stop.target_en) < 1.0
                 if robot.kind.value == "ground":
                     assert not shapely.intersects_xy(grown, *vp.en)
+
+
+def assert_same_choice(gv, ref) -> None:
+    if ref is None:
+        assert gv.viewpoint is None and gv.reason
+        return
+    point, standoff, sight, approach = ref
+    assert gv.viewpoint is not None, gv.reason
+    assert gv.viewpoint.en == pytest.approx(point, abs=1e-9)
+    assert gv.standoff_m == pytest.approx(standoff)
+    assert gv.line_of_sight == pytest.approx(sight, abs=1e-12)
+    assert gv.approach_m == pytest.approx(approach, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_ground_viewpoints_follow_the_rule_spelt_out(seed) -> None:
+    rng = np.random.default_rng(seed)
+    fence, scene = random_scene(seed, n_max=12)
+    c = rng.uniform(15, 35, 2)
+    half = float(rng.uniform(0.5, 2.0))
+    fp = square(float(c[0]), float(c[1]), half=half)
+    # trunks round the footprint: they block candidate points and hide parts of it, so
+    # the choice turns on sight, approach and, now and then, a further ring
+    trunks = []
+    for k in range(int(rng.integers(10, 60))):
+        r, a = half * math.sqrt(2) + rng.uniform(0.3, 4.0), rng.uniform(0, 2 * math.pi)
+        p = c + r * np.array([math.cos(a), math.sin(a)])
+        trunk = Point(p).buffer(float(rng.uniform(0.15, 0.6)), quad_segs=2)
+        trunks.append(Obstacle(obstacle_id=f"t{k}", polygon=trunk, height_m=8.0))
+    items = tuple(o for o in scene if not o.polygon.intersects(fp)) + tuple(trunks)
+    obstacles = Obstacles(items=items)
+    site = Site(fence=fence, obstacles=obstacles)
+    robot = quadruped()
+    ground = TravelModel(site).planner(robot)
+    start = ground.nearest_free(rng.uniform(5, 45, 2), max_move_m=10.0)
+    kw = {"ground": ground, "obstacles": obstacles, "start_en": start}
+    gv = ground_viewpoint(fp, (c[0], c[1]), robot, sight=SightIndex(obstacles), **kw)
+    ref = reference_ground_viewpoint(fp, c, robot, brute=BruteForcePaths(ground), **kw)
+    assert_same_choice(gv, ref)
+    assert ground_viewpoint(fp, (c[0], c[1]), robot, **kw) == gv  # its own index: same
+
+
+def test_posts_on_the_standoff_ring_push_the_viewpoint_one_ring_out() -> None:
+    fp = square(20.0, 20.0)
+    ring = fp.buffer(2.0, quad_segs=8).exterior
+    at = np.linspace(0, 1, 24, endpoint=False)
+    spots = shapely.line_interpolate_point(ring, at, normalized=True)
+    posts = Obstacles(
+        items=tuple(
+            Obstacle(obstacle_id=f"p{k}", polygon=p.buffer(0.1, quad_segs=2))
+            for k, p in enumerate(spots)
+        )
+    )
+    site = Site(fence=walled_yard().fence, obstacles=posts)
+    robot = quadruped()
+    ground = TravelModel(site).planner(robot)
+    kw = {"ground": ground, "obstacles": posts, "start_en": (5.0, 5.0)}
+    gv = ground_viewpoint(fp, (20.0, 20.0), robot, **kw)
+    assert gv.standoff_m == 3.0 and 0 < gv.line_of_sight <= 1
+    assert_same_choice(gv, reference_ground_viewpoint(fp, (20.0, 20.0), robot, **kw))
+
+
+@pytest.mark.slow
+def test_on_the_construction_site_ground_viewpoints_follow_the_rule_spelt_out() -> None:
+    from sim.world import World
+
+    spec = load_mission(Path(__file__).resolve().parents[2] / "missions" / "construction-site")
+    site = Site(fence=spec.geofence, obstacles=spec.obstacles)
+    g = spec.ground[0]
+    robot = quadruped(
+        position_en=g.start_en, standoff_m=g.standoff_m, body_radius_m=g.body_radius_m
+    )
+    travel = TravelModel(site)
+    ground = travel.planner(robot)
+    start = travel.start_point(robot, robot.position_en)
+    brute = BruteForcePaths(ground)
+    sight = SightIndex(site.obstacles)
+    occ = [
+        o
+        for o in World.generate(spec).occlusions
+        if spec.geofence.contains(o.footprint.centroid.coords[0])
+    ]
+    for o in occ[::12]:
+        c = o.footprint.centroid
+        kw = {"ground": ground, "obstacles": site.obstacles, "start_en": start}
+        gv = ground_viewpoint(o.footprint, (c.x, c.y), robot, sight=sight, **kw)
+        ref = reference_ground_viewpoint(o.footprint, (c.x, c.y), robot, brute=brute, **kw)
+        assert_same_choice(gv, ref)
