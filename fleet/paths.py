@@ -456,8 +456,9 @@ class PathPlanner:
 
     def _rows_of(self, pts: Sequence[tuple[float, float]]) -> dict[tuple[float, float], _Row]:
         """Rows of ``pts`` (computed once per point, then memoised)."""
-        out = {p: self._rows[p] for p in pts if p in self._rows}
-        todo = [p for p in dict.fromkeys(pts) if p not in out]
+        uniq = dict.fromkeys(pts)
+        out = {p: self._rows[p] for p in uniq if p in self._rows}
+        todo = [p for p in uniq if p not in out]
         if not todo:
             return out
         v = len(self.corners)
@@ -539,42 +540,46 @@ class PathPlanner:
         if len(rows):
             # One entry per unordered pair: the matrix is symmetric.
             gi, gj = ia[rows], ib[cols]
-            key = np.unique(np.stack([np.minimum(gi, gj), np.maximum(gi, gj)], axis=1), axis=0)
-            pts = list(self._index)  # insertion order = index order
-            d = self._pair_distances([pts[k] for k in key[:, 0]], [pts[k] for k in key[:, 1]])
-            self._pair[key[:, 0], key[:, 1]] = d
-            self._pair[key[:, 1], key[:, 0]] = d
+            n = len(self._index)
+            key = np.unique(np.minimum(gi, gj) * n + np.maximum(gi, gj))
+            ki, kj = key // n, key % n
+            d = self._pair_distances(ki, kj)
+            self._pair[ki, kj] = d
+            self._pair[kj, ki] = d
             sub = self._pair[np.ix_(ia, ib)]
         return sub.copy()
 
-    def _pair_distances(
-        self, P: Sequence[tuple[float, float]], Q: Sequence[tuple[float, float]]
-    ) -> np.ndarray:
-        """Shortest free-path length for each pair ``P[k] → Q[k]`` (rows memoised)."""
-        pa = np.asarray(P, float).reshape(-1, 2)
-        qa = np.asarray(Q, float).reshape(-1, 2)
-        out = np.full(len(pa), np.inf)
-        both = self.is_free(pa) & self.is_free(qa)
+    def _pair_distances(self, ki: np.ndarray, kj: np.ndarray) -> np.ndarray:
+        """Shortest free-path length for each pair of memo points ``ki[k] → kj[k]``
+        (rows memoised)."""
+        pts = list(self._index)  # insertion order = index order
+        u, inv = np.unique(np.concatenate([ki, kj]), return_inverse=True)
+        iu, ju = inv[: len(ki)], inv[len(ki) :]  # pair ends as indices into u
+        keys = [pts[k] for k in u]
+        xy = np.asarray(keys, float).reshape(-1, 2)
+        free = self.is_free(xy)
+        out = np.full(len(ki), np.inf)
+        both = free[iu] & free[ju]
         if not both.any():
             return out
         if len(self.corners):
-            rows = self._rows_of([*P, *Q])
+            rows = self._rows_of(keys)
+            via = np.stack([rows[p].via for p in keys])  # (len(u), V)
             # Via corners: min over the corners q sees of (p's path there + last leg),
-            # grouped by q so each group is one gather.
-            groups: dict[tuple[float, float], list[int]] = {}
-            for k in np.flatnonzero(both).tolist():
-                groups.setdefault(Q[k], []).append(k)
-            for q, ks in groups.items():
-                rq = rows[q]
+            # one gather per distinct q.
+            order = np.flatnonzero(both)
+            order = order[np.argsort(ju[order], kind="stable")]
+            cuts = np.flatnonzero(np.diff(ju[order])) + 1
+            for ks in np.split(order, cuts):
+                rq = rows[keys[ju[ks[0]]]]
                 if len(rq.idx):
-                    via = np.stack([rows[P[k]].via[rq.idx] for k in ks])
-                    out[ks] = np.min(via + rq.d[None, :], axis=1)
-        straight = np.linalg.norm(pa - qa, axis=1)
+                    out[ks] = np.min(via[np.ix_(iu[ks], rq.idx)] + rq.d[None, :], axis=1)
+        straight = np.linalg.norm(xy[iu] - xy[ju], axis=1)
         test = np.flatnonzero(both & (straight < out))
         if len(test):
-            uniq, inv = np.unique(pa[test], axis=0, return_inverse=True)
-            hz = _Horizon(uniq, self._pieces, HORIZON_RADIUS_M)
-            vis = self._visible(pa[test], qa[test], horizon=hz, hsrc=inv.reshape(-1))
+            src, hsrc = np.unique(iu[test], return_inverse=True)
+            hz = _Horizon(xy[src], self._pieces, HORIZON_RADIUS_M)
+            vis = self._visible(xy[iu[test]], xy[ju[test]], horizon=hz, hsrc=hsrc.reshape(-1))
             out[test[vis]] = straight[test[vis]]
         return out
 

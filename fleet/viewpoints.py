@@ -248,10 +248,14 @@ def aerial_sweep(
     kept: list[tuple[float, tuple[float, float]]] = []
     dropped: list[DroppedViewpoint] = []
     moved: list[MovedViewpoint] = []
-    for b in bearings:
-        s, co = math.sin(math.radians(b)), math.cos(math.radians(b))
-        ring = np.column_stack([c[0] + radii * s, c[1] + radii * co])
-        ok = air.is_free(ring)
+    # Every bearing's inward ray at once: (bearings, radii) points, one free-space test.
+    sin = np.array([math.sin(math.radians(b)) for b in bearings])
+    cos = np.array([math.cos(math.radians(b)) for b in bearings])
+    rays = np.stack(
+        [c[0] + radii[None, :] * sin[:, None], c[1] + radii[None, :] * cos[:, None]], axis=-1
+    )
+    free = air.is_free(rays.reshape(-1, 2)).reshape(len(bearings), len(radii))
+    for b, ring, ok in zip(bearings, rays, free, strict=True):
         nominal = (float(ring[0, 0]), float(ring[0, 1]))
         if ok[0]:
             kept.append((b, nominal))
