@@ -133,13 +133,14 @@ def bench_first_solve(site: Site, robots: tuple[Robot, ...], seeds: int) -> None
     ]
     rows = []
     for name, instances in cases:
-        geo, total, nodes = [], [], 0
+        geo, geo_cpu, total, nodes = [], [], [], 0
         for occ in instances:
             tasks = build_tasks(occ)
             nodes = len(tasks)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             matrices(Problem(tasks=tasks, robots=robots, site=site))  # a fresh memo
             geo.append(time.perf_counter() - t)
+            geo_cpu.append(time.process_time() - c)
             t = time.perf_counter()
             solve(Problem(tasks=tasks, robots=robots, site=site), params)  # another
             total.append(time.perf_counter() - t)
@@ -148,20 +149,21 @@ def bench_first_solve(site: Site, robots: tuple[Robot, ...], seeds: int) -> None
                 name,
                 str(nodes),
                 f"{statistics.median(geo) * 1000:.0f}",
-                f"{max(geo) * 1000:.0f}",
+                f"{statistics.median(geo_cpu) * 1000:.0f}",
                 f"{statistics.median(total) * 1000:.0f}",
                 f"{max(total) * 1000:.0f}",
             ]
         )
         print(f"  first solve {name} done", file=sys.stderr, flush=True)
     print(
-        f"\nFirst solve from scratch ({seeds} runs each; geometry = planners + viewpoints + "
-        "matrices; total = solve() incl. geometry, OR-Tools GLS 1 s, routes)\n"
+        f"\nFirst solve from scratch ({len(cases[0][1])} runs each; geometry = free-space "
+        "planners + viewpoints + matrices, wall and CPU; total = solve() wall, geometry "
+        "included, OR-Tools GLS 1 s, routes)\n"
     )
     print(
         table(
             rows,
-            ["instance", "N", "geometry ms", "max", "total ms", "max"],
+            ["instance", "N", "geometry ms", "geometry CPU ms", "total ms", "max total ms"],
         )
     )
 

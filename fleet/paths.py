@@ -15,11 +15,12 @@ What keeps it fast with hundreds of obstacles (the construction site has ~175, ~
 graph corners, 400 000 corner pairs of which ~3 % see each other):
 
 * **Certain blocks first, exact tests last.** From every source point the grown
-  obstacles within :data:`HORIZON_RADIUS_M` (convex pieces) are turned into angular
-  cones, each with the distance of its farthest vertex: a target whose direction is
-  strictly inside a cone and which lies beyond that distance is blocked for certain
-  (the segment crosses the convex piece). One ``searchsorted`` per segment settles
-  ~96 % of the corner pairs; only the rest go to shapely.
+  obstacles within 12 m (as convex pieces) are turned into angular cones, each with
+  the distance of its farthest vertex: a target whose direction is strictly inside a
+  cone and which lies beyond that distance is blocked for certain (the segment crosses
+  the convex piece). Cones are painted into direction bins, so one ``arctan2`` and a
+  table lookup per segment settle ~94 % of the corner pairs; only the rest go to
+  shapely.
 * **A cheaper exact test.** "The segment stays in the free region" is "inside the
   shrunk fence (a few vertices) and not meeting the grown obstacles (one prepared,
   indexed multipolygon)" rather than ``covers`` on the big free polygon, several times
@@ -55,14 +56,14 @@ from shapely.ops import nearest_points, unary_union
 from coglance.errors import PlanningError
 from fleet.geo import Geofence
 
-__all__ = ["HORIZON_RADIUS_M", "PathPlanner", "fence_blockers", "fence_inclusion"]
+__all__ = ["PathPlanner", "fence_blockers", "fence_inclusion"]
 
 # Circles in fences are drawn as polygons with this many sides *around* the circle
 # (circumscribed), so the planner's view of an exclusion circle contains the true one.
 _CIRCLE_SIDES = 16
-#: Obstacles this close to a source point take part in its certain-block test, metres
-#: (further ones would rarely be the first thing a segment hits).
-HORIZON_RADIUS_M = 12.0
+# Obstacles this close to a source point take part in its certain-block test, metres
+# (further ones are rarely the first thing a segment hits; more cost more to paint).
+_HORIZON_RADIUS_M = 12.0
 # ... and around a one-off target of a lazy query (only its nearest blockers matter).
 _TARGET_HORIZON_RADIUS_M = 8.0
 # Ranks of the options screened in the successive windows of a lazy query.
@@ -120,7 +121,9 @@ def _grown(blockers: Sequence[Polygon], c: float) -> list[BaseGeometry]:
     return [b.buffer(c, join_style="mitre") if c > 0 else b for b in blockers]
 
 
-def _free_region(inclusion: BaseGeometry, grown: Sequence[BaseGeometry], c: float):
+def _free_region(
+    inclusion: BaseGeometry, grown: Sequence[BaseGeometry], c: float
+) -> tuple[BaseGeometry, BaseGeometry, BaseGeometry]:
     """``(inside, blocked, free)``: the inclusion shrunk by ``c``, the union of the
     grown blockers, and the first minus the second."""
     inside = inclusion.buffer(-c, join_style="mitre") if c > 0 else inclusion
@@ -322,7 +325,7 @@ class PathPlanner:
         self._part_tree = shapely.STRtree(self._parts)
         self._corner_part = self._part_of(corners)
         self._pieces = _Pieces(grown) if grown else None
-        self._corner_horizon = _Horizon(corners, self._pieces, HORIZON_RADIUS_M)
+        self._corner_horizon = _Horizon(corners, self._pieces, _HORIZON_RADIUS_M)
         self._edges = self._corner_edges()
         self._rows: dict[tuple[float, float], _Row] = {}
         self._horizons: dict[tuple[float, float], _Horizon] = {}
@@ -466,7 +469,7 @@ class PathPlanner:
         n = len(arr)
         free = self.is_free(arr)
         pi, ci = np.nonzero(np.broadcast_to(free[:, None], (n, v)))
-        hz = _Horizon(arr[free], self._pieces, HORIZON_RADIUS_M)
+        hz = _Horizon(arr[free], self._pieces, _HORIZON_RADIUS_M)
         hsrc = np.cumsum(free) - 1  # index of each free point among the horizon's sources
         vis = self._visible(arr[pi], self.corners[ci], dst=ci, horizon=hz, hsrc=hsrc[pi])
         pi, ci = pi[vis], ci[vis]
@@ -578,7 +581,7 @@ class PathPlanner:
         test = np.flatnonzero(both & (straight < out))
         if len(test):
             src, hsrc = np.unique(iu[test], return_inverse=True)
-            hz = _Horizon(xy[src], self._pieces, HORIZON_RADIUS_M)
+            hz = _Horizon(xy[src], self._pieces, _HORIZON_RADIUS_M)
             vis = self._visible(xy[iu[test]], xy[ju[test]], horizon=hz, hsrc=hsrc.reshape(-1))
             out[test[vis]] = straight[test[vis]]
         return out
@@ -603,7 +606,7 @@ class PathPlanner:
             return out
         hz = self._horizons.get(p)
         if hz is None:
-            hz = self._horizons[p] = _Horizon(np.asarray([p]), self._pieces, HORIZON_RADIUS_M)
+            hz = self._horizons[p] = _Horizon(np.asarray([p]), self._pieces, _HORIZON_RADIUS_M)
         # Option 0: straight from p; option 1 + c: via corner c. Lengths (m, 1 + V).
         starts = np.vstack([np.asarray(p)[None, :], self.corners])
         dx = Q[:, 0, None] - starts[None, :, 0]
@@ -651,7 +654,7 @@ class PathPlanner:
                 sel = np.flatnonzero((nth >= j) & (nth < j + step) & ~done[tq])
                 if not len(sel):
                     break
-                ok = sel[self._exact_visible(starts[tk[sel]], Q[tq[sel]])]
+                ok = sel[self._visible(starts[tk[sel]], Q[tq[sel]])]
                 # Options are in rank order, so the shortest clear one is the answer.
                 best = np.full(m, np.inf)
                 np.minimum.at(best, tq[ok], opt[tq[ok], tk[ok]])

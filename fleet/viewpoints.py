@@ -367,10 +367,11 @@ class SightIndex:
     """The obstacle layer indexed for line-of-sight tests around one footprint at a time.
 
     Build it once per obstacle layer (a :class:`fleet.routing_costs.TravelModel` does)
-    and pass it to :func:`ground_viewpoint`; the blockers of a footprint are then made
-    from the obstacles near it instead of the whole layer. Sight lines never leave the
-    footprint's hull grown by the largest standoff, and the 1 cm erosion only looks
-    1 cm around a point, so the near obstacles give the same blockers there.
+    and pass it, with that same layer, to :func:`ground_viewpoint`; the blockers of a
+    footprint are then made from the obstacles near it instead of the whole layer.
+    Sight lines from a ring of candidates never leave the convex hull of the footprint
+    and target grown by the ring's standoff, and the 1 cm erosion only looks 1 cm
+    around a point, so along those lines the near obstacles give the same blockers.
     """
 
     def __init__(self, obstacles: Obstacles) -> None:
@@ -439,8 +440,8 @@ def ground_viewpoint(
         If no candidate at ``standoff_m`` is usable, rings further out by the step
         are tried up to ``standoff_m * max_standoff_factor``.
     sight
-        ``obstacles`` indexed (:class:`SightIndex`); built here when not given. Pass
-        one when choosing many viewpoints on the same layer.
+        ``obstacles`` indexed (:class:`SightIndex` of the same layer); built here when
+        not given. Pass one when choosing many viewpoints on the same layer.
     """
     if robot.kind is not RobotKind.GROUND:
         raise PlanningError(f"robot {robot.robot_id!r} is not a ground robot")
