@@ -5,6 +5,7 @@ from __future__ import annotations
 from mission.commands import (
     calibrate,
     compare,
+    distill_report,
     export,
     ground_agent,
     run,
@@ -27,6 +28,7 @@ COMMANDS = (
     eval_command,
     export,
     teach,
+    distill_report,
     ground_agent,
     sim,
 )
