@@ -39,7 +39,9 @@ __all__ = [
 ]
 
 FORMAT = "coglance-uq-calibration"
-SCHEMA_VERSION = 1
+#: 2 added ``data.n_no_class`` and ``stage2.n_no_class`` (samples labelled -1, "no true
+#: class"); schema-1 files are still read (both counts 0).
+SCHEMA_VERSION = 2
 _REL_TOL = 1e-12
 
 
@@ -94,6 +96,7 @@ def to_dict(model: TwoStage) -> dict[str, Any]:
             "sha256": model.data_sha256,
             "hash_scheme": HASH_SCHEME,
             "correct_source": model.correct_source,
+            "n_no_class": model.n_no_class,
         },
         "stage1": {
             "alpha": r.alpha,
@@ -117,6 +120,7 @@ def to_dict(model: TwoStage) -> dict[str, Any]:
         "stage2": {
             "epsilon": c.epsilon,
             "n": c.n,
+            "n_no_class": model.n_no_class_abstained,
             "rank_k": c.rank_k,
             "q_hat": _num(c.q_hat),
             "class_conditional": c.class_conditional,
@@ -295,6 +299,7 @@ def from_dict(
     if d.string("hash_scheme") != HASH_SCHEME:
         d.fail(f"must be {HASH_SCHEME!r}", "hash_scheme")
     correct_source = d.string("correct_source", ("argmax", "given"))
+    n_no_class = d.integer("n_no_class") if version >= 2 else 0
 
     s1 = top.child("stage1")
     curve_r = s1.child("curve")
@@ -352,6 +357,7 @@ def from_dict(
             )
 
     s2 = top.child("stage2")
+    n_no_class_abstained = s2.integer("n_no_class") if version >= 2 else 0
     cc = s2.boolean("class_conditional")
     q = s2.number("q_hat", nullable=True)
     per_class_raw = s2.raw("per_class")
@@ -391,6 +397,8 @@ def from_dict(
             correct_source=correct_source,
             created_utc=created.astimezone(UTC),
             versions=dict(versions_raw),
+            n_no_class=n_no_class,
+            n_no_class_abstained=n_no_class_abstained,
         )
     except ArtifactError:
         raise

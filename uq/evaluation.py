@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from uq.inputs import check_correct, check_labels, check_probs
+from uq.inputs import NO_CLASS, check_correct, check_labels, check_no_class_incorrect, check_probs
 from uq.two_stage import TwoStage
 
 __all__ = ["ClassBreakdown", "Evaluation", "evaluate"]
@@ -54,9 +54,13 @@ class Evaluation:
     mean_confidence_certified
         Mean ``P̂`` of certified samples.
     coverage, mean_set_size, n_empty_sets
-        Among abstained samples: label in its conformal set, mean set size, empty sets.
+        Among abstained samples: label in its conformal set (over the samples that have
+        a true class), mean set size and empty sets (over all abstained samples).
     per_class
         One :class:`ClassBreakdown` per true class, in class order.
+    n_no_class, n_no_class_certified
+        Samples labelled ``-1`` (no true class), and how many of them were certified
+        (each one a certified error).
     """
 
     n: int
@@ -69,6 +73,8 @@ class Evaluation:
     mean_set_size: float | None
     n_empty_sets: int
     per_class: tuple[ClassBreakdown, ...]
+    n_no_class: int = 0
+    n_no_class_certified: int = 0
 
     @property
     def certified_fraction(self) -> float:
@@ -88,18 +94,24 @@ def evaluate(
     probs
         Softmax outputs, shape ``(m, K)``.
     labels
-        True classes, shape ``(m,)``.
+        True classes, shape ``(m,)``; ``-1`` = no true class (counted as an error when
+        certified, left out of coverage).
     correct
         Stage-1 correctness flags, shape ``(m,)`` (default ``argmax == label``).
     """
     p = check_probs(probs, n_classes=model.n_classes)
     m = p.shape[0]
-    y = check_labels(labels, m, model.n_classes)
+    y = check_labels(labels, m, model.n_classes, allow_no_class=True)
     batch = model.certify_batch(p)
-    ok = (batch.top == y) if correct is None else check_correct(correct, m)
+    if correct is None:
+        ok = batch.top == y
+    else:
+        ok = check_correct(correct, m)
+        check_no_class_incorrect(y, ok)
     cert = batch.certified
+    real = y != NO_CLASS
     abst = ~cert
-    covered = batch.sets[np.arange(m), y]
+    covered = batch.sets[np.arange(m), np.where(real, y, 0)] & real
     sizes = batch.sets.sum(axis=1)
     per_class = []
     for c, name in enumerate(model.class_names):
@@ -123,8 +135,10 @@ def evaluate(
         certified_accuracy=acc,
         certified_error=_mean(~ok[cert]),
         mean_confidence_certified=_mean(batch.confidence[cert]),
-        coverage=_mean(covered[abst]),
+        coverage=_mean(covered[abst & real]),
         mean_set_size=_mean(sizes[abst]),
         n_empty_sets=int((sizes[abst] == 0).sum()),
         per_class=tuple(per_class),
+        n_no_class=int((~real).sum()),
+        n_no_class_certified=int((~real & cert).sum()),
     )

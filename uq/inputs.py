@@ -16,12 +16,14 @@ import numpy.typing as npt
 from coglance.errors import CalibrationError
 
 __all__ = [
+    "NO_CLASS",
     "ROW_SUM_TOL",
     "check_class_names",
     "check_confidences",
     "check_correct",
     "check_labels",
     "check_level",
+    "check_no_class_incorrect",
     "check_probs",
     "default_class_names",
 ]
@@ -98,10 +100,25 @@ def check_probs(
     return p
 
 
+#: Label of a sample that has no true class: a prediction of something that is not
+#: there (a false-positive mask or box). Such a sample is always an error in stage 1
+#: and takes no part in the conformal stage or in coverage.
+NO_CLASS = -1
+
+
 def check_labels(
-    labels: npt.ArrayLike, n: int, n_classes: int, *, name: str = "labels", row_name: RowName = _row
+    labels: npt.ArrayLike,
+    n: int,
+    n_classes: int,
+    *,
+    name: str = "labels",
+    row_name: RowName = _row,
+    allow_no_class: bool = False,
 ) -> npt.NDArray[np.int64]:
-    """True class indices, shape ``(n,)``, integers in ``0 .. K-1``; returns ``int64``."""
+    """True class indices, shape ``(n,)``, integers in ``0 .. K-1``; returns ``int64``.
+
+    With ``allow_no_class``, :data:`NO_CLASS` (``-1``) is accepted too.
+    """
     a = np.asarray(labels)
     if a.shape != (n,):
         raise CalibrationError(f"{name} must have shape ({n},) to match probs, got {a.shape}")
@@ -116,13 +133,32 @@ def check_labels(
                 f"0..{n_classes - 1}"
             )
     out = a.astype(np.int64)
-    bad = (out < 0) | (out >= n_classes)
+    low = NO_CLASS if allow_no_class else 0
+    bad = (out < low) | (out >= n_classes)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        valid = f"0..{n_classes - 1}" + (" or -1 (no true class)" if allow_no_class else "")
+        raise CalibrationError(
+            f"{name} {row_name(row)} is {out[row]}; labels must be integers in {valid}"
+        )
+    return out
+
+
+def check_no_class_incorrect(
+    labels: npt.NDArray[np.int64],
+    correct: npt.NDArray[np.bool_],
+    *,
+    name: str = "correct",
+    row_name: RowName = _row,
+) -> None:
+    """A sample with no true class (label ``-1``) cannot be flagged correct."""
+    bad = (labels == NO_CLASS) & correct
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise CalibrationError(
-            f"{name} {row_name(row)} is {out[row]}; labels must be integers in 0..{n_classes - 1}"
+            f"{name} {row_name(row)} is true but its label is -1 (no true class); a prediction "
+            "of nothing real is always an error"
         )
-    return out
 
 
 def check_correct(

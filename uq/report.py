@@ -81,6 +81,7 @@ def markdown_report(
             "Correct means",
             "argmax = label" if model.correct_source == "argmax" else "the given flags",
         ),
+        ("Samples with no true class (label −1, always errors)", str(model.n_no_class)),
         (
             "Threshold grid",
             f"{r.curve.grid.size} points ({r.grid_kind}), "
@@ -112,6 +113,7 @@ def markdown_report(
         ("Target miscoverage ε", f"{c.epsilon:.3f}"),
         ("Target coverage 1 − ε", f"{1 - c.epsilon:.3f}"),
         ("CP calibration samples", str(c.n)),
+        ("Abstained without a true class (left out)", str(model.n_no_class_abstained)),
         ("Rank k = ⌈(n+1)(1−ε)⌉", str(c.rank_k)),
         ("Quantile q̂", _f(c.q_hat)),
         ("Softmax inclusion threshold 1 − q̂", _f(max(0.0, 1 - c.q_hat))),
@@ -141,7 +143,9 @@ def markdown_report(
             f"{_f(e.coverage)}{_mark(cov_ok)} | {_f(e.mean_set_size, 2)} |",
             "",
             f"Mean confidence of retained test samples: {_f(e.mean_confidence_certified, 3)}; "
-            f"empty conformal sets: {e.n_empty_sets}. ✓/✗: error ≤ α, coverage ≥ 1 − ε.",
+            f"empty conformal sets: {e.n_empty_sets}; samples with no true class: "
+            f"{e.n_no_class} ({e.n_no_class_certified} certified, each an error; the rest "
+            "abstained, outside the coverage figure). ✓/✗: error ≤ α, coverage ≥ 1 − ε.",
             "",
             "| **Per true class (test split)** | n | retained fraction | accuracy (retained) "
             "| coverage (abstained) |",

@@ -3,7 +3,8 @@
 Two formats (documented in the README):
 
 * ``.npz`` with arrays ``probs`` (``n × K`` floats, rows summing to 1), ``labels``
-  (``n`` integers in ``0 .. K-1``), optionally ``class_names`` (``K`` strings) and
+  (``n`` integers in ``0 .. K-1``, or ``-1`` = no true class, e.g. a false-positive
+  mask; such rows cannot be flagged correct), optionally ``class_names`` (``K`` strings) and
   ``correct`` (``n`` booleans: stage-1 correctness when it is more than
   ``argmax == label``, e.g. mask IoU ≥ 0.5 and label correct).
 * ``.csv`` with a header row: probability columns ``p_<class>`` in class order
@@ -25,7 +26,13 @@ import numpy as np
 import numpy.typing as npt
 
 from coglance.errors import CalibrationError
-from uq.inputs import check_class_names, check_correct, check_labels, check_probs
+from uq.inputs import (
+    check_class_names,
+    check_correct,
+    check_labels,
+    check_no_class_incorrect,
+    check_probs,
+)
 
 __all__ = ["Scores", "ScoresFileError", "load_scores", "save_scores", "split_scores"]
 
@@ -58,10 +65,13 @@ class Scores:
     def __post_init__(self) -> None:
         p = check_probs(self.probs)
         object.__setattr__(self, "probs", p)
-        object.__setattr__(self, "labels", check_labels(self.labels, p.shape[0], p.shape[1]))
+        y = check_labels(self.labels, p.shape[0], p.shape[1], allow_no_class=True)
+        object.__setattr__(self, "labels", y)
         object.__setattr__(self, "class_names", check_class_names(self.class_names, p.shape[1]))
         if self.correct is not None:
-            object.__setattr__(self, "correct", check_correct(self.correct, p.shape[0]))
+            ok = check_correct(self.correct, p.shape[0])
+            check_no_class_incorrect(y, ok)
+            object.__setattr__(self, "correct", ok)
 
     def __len__(self) -> int:
         return int(self.labels.size)
@@ -180,7 +190,9 @@ def _load_csv(path: Path) -> Scores:
 
     try:
         check_probs(probs, row_name=line)
-        check_labels(labels, len(body), len(names), row_name=line)
+        check_labels(labels, len(body), len(names), row_name=line, allow_no_class=True)
+        if correct is not None:
+            check_no_class_incorrect(labels, correct, row_name=line)
         return Scores(probs=probs, labels=labels, class_names=tuple(names), correct=correct)
     except CalibrationError as exc:
         raise _wrap(path, exc) from exc

@@ -7,6 +7,11 @@ samples with ``P̂ < λ̂``. At run time a softmax vector with ``max ≥ λ̂`` 
 calibration); anything else becomes an :class:`Abstained` with its conformal set
 (containing the truth with probability ≥ 1 - ε).
 
+Samples may carry the label ``-1`` (:data:`uq.inputs.NO_CLASS`, "no true class"): a
+prediction of something that is not there, such as a false-positive mask. It is an
+error in stage 1 (never correct) and is left out of stage 2, whose sets are about the
+class of real objects; :attr:`TwoStage.n_no_class_abstained` counts those left out.
+
 Caveat, as in the paper: stage 2's coverage holds for a fixed ``λ``; here ``λ̂`` is
 chosen on the same samples, so its guarantee is approximate (tested empirically in
 ``tests/uq/test_validity.py``).
@@ -25,7 +30,15 @@ import numpy.typing as npt
 
 from coglance.errors import CalibrationError
 from uq.conformal import ConformalCalibration, calibrate_conformal
-from uq.inputs import check_class_names, check_correct, check_labels, check_level, check_probs
+from uq.inputs import (
+    NO_CLASS,
+    check_class_names,
+    check_correct,
+    check_labels,
+    check_level,
+    check_no_class_incorrect,
+    check_probs,
+)
 from uq.risk import DEFAULT_MIN_SUPPORT, GridSpec, RiskCalibration, calibrate_risk
 
 __all__ = [
@@ -181,6 +194,11 @@ class TwoStage:
         When it was calibrated (timezone-aware, UTC).
     versions
         Library versions that produced it.
+    n_no_class
+        Calibration samples labelled ``-1`` (no true class), all of them errors in stage 1.
+    n_no_class_abstained
+        Of those, the ones below ``λ̂``: abstained, but left out of stage 2, so
+        ``conformal.n + n_no_class_abstained == risk.n_abstained``.
     """
 
     class_names: tuple[str, ...]
@@ -190,6 +208,8 @@ class TwoStage:
     correct_source: str
     created_utc: datetime
     versions: Mapping[str, str] = field(default_factory=dict)
+    n_no_class: int = 0
+    n_no_class_abstained: int = 0
 
     def __post_init__(self) -> None:
         names = check_class_names(self.class_names, len(self.class_names))
@@ -198,10 +218,23 @@ class TwoStage:
             raise CalibrationError(
                 f"stage 2 has {self.conformal.n_classes} classes but class_names has {len(names)}"
             )
-        if self.conformal.n != self.risk.n_abstained:
+        if not 0 <= self.n_no_class_abstained <= self.n_no_class <= self.risk.n_calibration:
             raise CalibrationError(
-                f"stage 2 was calibrated on {self.conformal.n} samples but stage 1 abstains on "
-                f"{self.risk.n_abstained}; both must come from the same calibration set"
+                f"n_no_class_abstained={self.n_no_class_abstained} and n_no_class="
+                f"{self.n_no_class} must satisfy 0 <= abstained <= n_no_class <= "
+                f"{self.risk.n_calibration} (the calibration samples)"
+            )
+        if self.conformal.n + self.n_no_class_abstained != self.risk.n_abstained:
+            raise CalibrationError(
+                f"stage 2 was calibrated on {self.conformal.n} samples (plus "
+                f"{self.n_no_class_abstained} without a true class left out) but stage 1 "
+                f"abstains on {self.risk.n_abstained}; both must come from the same "
+                "calibration set"
+            )
+        if self.n_no_class - self.n_no_class_abstained > self.risk.n_errors:
+            raise CalibrationError(
+                f"{self.n_no_class - self.n_no_class_abstained} retained samples have no true "
+                f"class, more than the {self.risk.n_errors} stage-1 errors among the retained"
             )
         if self.correct_source not in ("argmax", "given"):
             raise CalibrationError(
@@ -325,10 +358,12 @@ def calibrate(
     probs
         Softmax outputs, shape ``(n, K)``, rows summing to 1.
     labels
-        True class indices, shape ``(n,)``, in ``0 .. K-1``.
+        True class indices, shape ``(n,)``, in ``0 .. K-1``, or ``-1`` for a sample with
+        no true class (a false positive: an error in stage 1, left out of stage 2).
     correct
         Stage-1 correctness flags, shape ``(n,)``; default ``argmax(probs) == labels``.
-        For occlusions pass ``(mask IoU ≥ 0.5) & (label correct)``.
+        For occlusions pass ``(mask IoU ≥ 0.5) & (label correct)``. Rows labelled
+        ``-1`` must be ``False``.
     alpha, delta
         Stage-1 risk tolerance and failure probability, in (0, 1).
     epsilon
@@ -349,16 +384,25 @@ def calibrate(
     p = check_probs(probs)
     n, k = p.shape
     names = check_class_names(class_names, k)
-    y = check_labels(labels, n, k)
+    y = check_labels(labels, n, k, allow_no_class=True)
     check_level(alpha, "alpha")
     eps = check_level(alpha if epsilon is None else epsilon, "epsilon")
     top = np.argmax(p, axis=1)
-    ok = (top == y) if correct is None else check_correct(correct, n)
+    if correct is None:
+        ok = top == y  # never true for -1
+    else:
+        ok = check_correct(correct, n)
+        check_no_class_incorrect(y, ok)
     conf = p[np.arange(n), top]
     risk = calibrate_risk(conf, ok, alpha=alpha, delta=delta, grid=grid, min_support=min_support)
     below = ~risk.retains(conf)
+    real = y != NO_CLASS
     conformal = calibrate_conformal(
-        p[below], y[below], epsilon=eps, class_conditional=class_conditional, n_classes=k
+        p[below & real],
+        y[below & real],
+        epsilon=eps,
+        class_conditional=class_conditional,
+        n_classes=k,
     )
     stamp = datetime.now(UTC) if now is None else now
     if stamp.tzinfo is None:
@@ -371,4 +415,6 @@ def calibrate(
         correct_source="argmax" if correct is None else "given",
         created_utc=stamp.astimezone(UTC),
         versions=library_versions(),
+        n_no_class=int((~real).sum()),
+        n_no_class_abstained=int((below & ~real).sum()),
     )

@@ -101,6 +101,7 @@ def _summary(model: Any, evaluation: Any, artifact: Path, report: Path | None) -
         "report": None if report is None else str(report),
         "class_names": d["class_names"],
         "n_calibration": d["data"]["n"],
+        "n_no_class": d["data"]["n_no_class"],
         "stage1": s1,
         "stage2": d["stage2"],
         "explanation": model.risk.explain(),
@@ -115,6 +116,8 @@ def _summary(model: Any, evaluation: Any, artifact: Path, report: Path | None) -
             "certified_accuracy": e.certified_accuracy,
             "certified_error": e.certified_error,
             "coverage": e.coverage,
+            "n_no_class": e.n_no_class,
+            "n_no_class_certified": e.n_no_class_certified,
             "mean_set_size": e.mean_set_size,
             "per_class": [
                 {
@@ -139,7 +142,9 @@ def _text(s: dict[str, Any]) -> str:
     n = s["n_calibration"]
     q = "+inf (full sets)" if s2["q_hat"] is None else f"{s2['q_hat']:.4f}"
     lines = [
-        f"calibrated {len(s['class_names'])} classes on {n} samples -> {s['artifact']}",
+        f"calibrated {len(s['class_names'])} classes on {n} samples"
+        + (f" ({s['n_no_class']} with no true class)" if s["n_no_class"] else "")
+        + f" -> {s['artifact']}",
         f"  stage 1   alpha={s1['alpha']:g} delta={s1['delta']:g}: {s['explanation']}",
         f"  stage 2   epsilon={s2['epsilon']:g} on {s2['n']} abstained samples: k={s2['rank_k']}, "
         f"q_hat={q}" + (" (per class)" if s2["class_conditional"] else ""),
