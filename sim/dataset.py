@@ -529,6 +529,8 @@ def _finish(
 
 
 def _yaml(path: Path, names: list[str], labels: str) -> None:
+    # ``labels`` and ``metadata`` are our keys (perception.data reads them; Ultralytics
+    # ignores keys it does not know and always looks in labels/).
     lines = [
         f"# Ultralytics data file; labels are under {labels}/ (Ultralytics looks in labels/,",
         "# so for detection copy or link labels_detect/ to labels/ in a copy of this folder)."
@@ -538,6 +540,8 @@ def _yaml(path: Path, names: list[str], labels: str) -> None:
         "train: images/train",
         "val: images/val",
         "test: images/test",
+        f"labels: {labels}",
+        "metadata: meta",
         "names:",
         *(f"  {i}: {n}" for i, n in enumerate(names)),
     ]

@@ -10,6 +10,9 @@ indexed in ascending category-id order.
 
 Image files are looked for at ``file_name`` relative to, in turn: the JSON's folder,
 its parent, ``<parent>/images/<split>``, ``<parent>/images``, ``<parent>/<split>``.
+A per-frame metadata file found as for YOLO data (``<parent>/meta|metadata/<split>/
+<stem>.json`` or beside the image) takes precedence over the metadata inline in the
+image entry (``coglance sim dataset`` writes only ``scene`` and ``view`` inline).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 from coglance.errors import PerceptionError
 from perception.data.metadata import parse_metadata
 from perception.data.samples import Annotation, LabelledImage, LabelledSet
+from perception.data.yolo import find_metadata
 
 __all__ = ["read_coco", "rle_decode", "rle_encode"]
 
@@ -176,6 +180,7 @@ def read_coco(json_path: Path, split: str) -> LabelledSet:
         if not polys and rle is None and box is None:
             raise PerceptionError(f"{where}: has neither segmentation nor bbox")
         per_image[iid].append(Annotation(class_id=cat_index[cid], polygons=polys, rle=rle, box=box))
+    root = json_path.parent.parent if json_path.parent.name == "annotations" else json_path.parent
     images = []
     for iid in sorted(entries, key=lambda i: str(entries[i]["file_name"])):
         im = entries[iid]
@@ -187,7 +192,14 @@ def read_coco(json_path: Path, split: str) -> LabelledSet:
             )
         extra = {k: v for k, v in im.items() if k not in _IMAGE_KEYS}
         meta = parse_metadata(extra, image_size=sizes[iid]) if extra else None
-        images.append(LabelledImage(image_path=path, annotations=tuple(per_image[iid]), meta=meta))
+        images.append(
+            LabelledImage(
+                image_path=path,
+                annotations=tuple(per_image[iid]),
+                meta=meta,
+                meta_path=find_metadata(root, split, path, None),
+            )
+        )
     return LabelledSet(
         root=json_path.parent,
         split=split,

@@ -3,7 +3,10 @@
 ``--data`` may be:
 
 * a YOLO ``*.yaml`` file, or a COCO ``*.json`` instances file;
-* a folder holding ``data.yaml`` (or exactly one ``*.yaml``);
+* a folder holding the task's YAML: for the occlusion model ``data.yaml`` or
+  ``dataset.yaml``, for the detector ``detect.yaml``, ``detection.yaml`` or
+  ``data.yaml`` — so the folder ``coglance sim dataset`` writes serves both models —
+  or else exactly one ``*.yaml``;
 * a folder holding a per-task sub-folder that is one of the above — ``occlusion/``
   (also ``occlusions``, ``segment``, ``seg``) for the occlusion model, ``detection/``
   (also ``detector``, ``detect``, ``people``) for the person detector;
@@ -26,7 +29,13 @@ from perception.data.coco import read_coco
 from perception.data.samples import LabelledSet, Task
 from perception.data.yolo import read_yolo_split
 
-__all__ = ["TASK_FOLDERS", "open_dataset", "resolve_dataset"]
+__all__ = ["TASK_FOLDERS", "TASK_YAMLS", "open_dataset", "resolve_dataset"]
+
+#: YAML names looked for first in a dataset folder, per task.
+TASK_YAMLS = {
+    Task.OCCLUSION: ("data.yaml", "data.yml", "dataset.yaml", "dataset.yml"),
+    Task.DETECTOR: ("detect.yaml", "detect.yml", "detection.yaml", "data.yaml", "data.yml"),
+}
 
 TASK_FOLDERS = {
     Task.OCCLUSION: ("occlusion", "occlusions", "segment", "seg"),
@@ -63,7 +72,7 @@ def resolve_dataset(path: Path, task: Task, split: str) -> tuple[str, Path]:
         raise PerceptionError(f"{path}: a dataset file must be a YOLO .yaml or a COCO .json")
     if not path.is_dir():
         raise PerceptionError(f"{path}: no such dataset file or folder")
-    for name in ("data.yaml", "data.yml"):
+    for name in TASK_YAMLS[task]:
         if (path / name).is_file():
             return "yolo", path / name
     yamls = sorted([*path.glob("*.yaml"), *path.glob("*.yml")])

@@ -21,6 +21,16 @@ Recognised spellings (first match wins, case-insensitive):
   ``height|h|image_height``, or a 3×3 matrix under ``K|camera_matrix|matrix``.
 * time: ``time_s|timestamp_s|stamp_s|t_s|time|timestamp``; scene: ``scene_id|scene|
   scene_seed``.
+* people and distractors in view (what ``coglance sim dataset`` writes under
+  ``targets``; also ``objects``): per entry ``category|class|label``, the visible box
+  ``box_px|bbox_px`` ``[x0, y0, x1, y1]`` in pixels, ``visible_fraction`` (or
+  ``visible_px`` / ``full_px``) and ``object_id|id``. The readers use them to give each
+  box label its visible fraction (:attr:`perception.data.samples.Sample.visible_fraction`).
+
+The simulator's files (``meta/<split>/<stem>.json``) hold ``view``, ``scene``,
+``camera.intrinsics`` and ``camera.pose`` (``east_m, north_m, up_m, yaw_deg, pitch_deg,
+roll_deg``) and ``targets``; a test reads a freshly generated dataset to keep the two
+sides in step.
 """
 
 from __future__ import annotations
@@ -35,7 +45,7 @@ from typing import Any
 from coglance.errors import CoGlanceError, PerceptionError
 from perception.types import CameraIntrinsics, CameraPose, View
 
-__all__ = ["FrameMetadata", "parse_metadata", "read_metadata"]
+__all__ = ["FrameMetadata", "TargetMeta", "parse_metadata", "read_metadata"]
 
 _VIEW_WORDS = {
     View.AERIAL: ("aerial", "air", "drone", "uav", "uas", "multicopter"),
@@ -44,9 +54,35 @@ _VIEW_WORDS = {
 _MAX_DEPTH = 3
 
 
+@dataclass(frozen=True, kw_only=True)
+class TargetMeta:
+    """A person or distractor listed in a frame's metadata.
+
+    Parameters
+    ----------
+    category
+        Class name as the producer wrote it (``person``, ``distractor`` …), or ``None``.
+    box_px
+        Box of the *visible* pixels, ``(x0, y0, x1, y1)`` continuous pixel coordinates,
+        or ``None`` (fully hidden).
+    visible_fraction
+        Visible share of the unoccluded object, ``[0, 1]``, or ``None`` if not given.
+    object_id
+        The producer's id, or ``None``.
+    """
+
+    category: str | None = None
+    box_px: tuple[float, float, float, float] | None = None
+    visible_fraction: float | None = None
+    object_id: str | None = None
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
 class FrameMetadata:
     """What a frame's metadata told us; every field may be ``None``.
+
+    ``targets`` is ``None`` when the document lists no people/distractors at all, and
+    an empty tuple when it lists an empty ``targets`` array.
 
     ``raw`` keeps the whole document so later code can reach producer-specific fields.
     """
@@ -56,6 +92,7 @@ class FrameMetadata:
     intrinsics: CameraIntrinsics | None = None
     time_s: float | None = None
     scene_id: str | None = None
+    targets: tuple[TargetMeta, ...] | None = None
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False)
 
 
@@ -95,6 +132,7 @@ def parse_metadata(
             _find(doc, ("time_s", "timestamp_s", "stamp_s", "t_s", "time", "timestamp"))
         ),
         scene_id=_text(_find(doc, ("scene_id", "scene", "scene_seed"))),
+        targets=_targets(doc),
         raw=doc,
     )
 
@@ -254,3 +292,44 @@ def _flatten(k: Any) -> list[float] | None:
             flat.append(row)
     nums = [_number(v) for v in flat]
     return None if any(v is None for v in nums) else nums  # type: ignore[return-value]
+
+
+def _box(v: Any) -> tuple[float, float, float, float] | None:
+    if not isinstance(v, list | tuple) or len(v) != 4:
+        return None
+    b = [_number(c) for c in v]
+    if any(c is None for c in b) or b[2] < b[0] or b[3] < b[1]:  # type: ignore[operator]
+        return None
+    return (b[0], b[1], b[2], b[3])  # type: ignore[return-value]
+
+
+def _fraction(entry: Mapping[str, Any]) -> float | None:
+    f = _number(_find(entry, ("visible_fraction", "visibility", "visible")))
+    if f is None:
+        vis = _number(_find(entry, ("visible_px",)))
+        full = _number(_find(entry, ("full_px",)))
+        f = vis / full if vis is not None and full else None
+    return f if f is not None and 0.0 <= f <= 1.0 else None
+
+
+def _targets(doc: Mapping[str, Any]) -> tuple[TargetMeta, ...] | None:
+    lowered = {str(k).lower(): v for k, v in doc.items()}
+    entries = next((lowered[k] for k in ("targets", "objects") if k in lowered), None)
+    if not isinstance(entries, list):
+        return None
+    out = []
+    for e in entries:
+        if not isinstance(e, Mapping):
+            continue
+        low = {str(k).lower(): v for k, v in e.items()}
+        out.append(
+            TargetMeta(
+                category=_text(
+                    next((low[k] for k in ("category", "class", "label") if k in low), None)
+                ),
+                box_px=_box(next((low[k] for k in ("box_px", "bbox_px") if k in low), None)),
+                visible_fraction=_fraction(low),
+                object_id=_text(next((low[k] for k in ("object_id", "id") if k in low), None)),
+            )
+        )
+    return tuple(out)

@@ -21,8 +21,11 @@ import numpy as np
 
 from coglance.errors import PerceptionError
 from perception.data.metadata import FrameMetadata
+from perception.decode import box_iou
 
 __all__ = [
+    "BOUNDARY_TOL_PX",
+    "TARGET_MATCH_IOU",
     "Annotation",
     "LabelledImage",
     "LabelledSet",
@@ -31,6 +34,11 @@ __all__ = [
     "load_image_bgr",
     "rasterise_polygons",
 ]
+
+
+#: A box label and a metadata target are the same object when their boxes overlap this
+#: much (both come from the same pixels; YOLO's 6-digit rounding moves them < 0.01 px).
+TARGET_MATCH_IOU = 0.9
 
 
 class Task(enum.Enum):
@@ -86,6 +94,11 @@ class Sample:
         Frame metadata, when the dataset has it.
     name
         The image's file stem.
+    visible_fraction
+        ``(n,)`` float64: for box objects, the visible share of the object from the
+        frame metadata's targets (the target whose visible box matches, IoU ≥
+        :data:`TARGET_MATCH_IOU`), ``-1.0`` where no target matches (unknown); ``None``
+        when the metadata lists no targets at all.
     """
 
     image_bgr: np.ndarray = field(repr=False)
@@ -94,6 +107,7 @@ class Sample:
     masks: np.ndarray | None = field(default=None, repr=False)
     meta: FrameMetadata | None = None
     name: str = ""
+    visible_fraction: np.ndarray | None = None
 
 
 def load_image_bgr(path: Path) -> np.ndarray:
@@ -104,13 +118,25 @@ def load_image_bgr(path: Path) -> np.ndarray:
     return img
 
 
-def rasterise_polygons(polygons_px: Sequence[np.ndarray], height: int, width: int) -> np.ndarray:
-    """Fill polygons given in continuous pixel coordinates: a pixel is in when its centre is.
+#: Pixel centres this close to a polygon's outline count as inside (see
+#: :func:`rasterise_polygons`); covers the rounding of 6-decimal normalised labels.
+BOUNDARY_TOL_PX = 0.01
 
-    Exact centre sampling (even-odd rule per polygon, half-open spans ``[x_in, x_out)``,
-    polygons of one object OR-ed together), so a ``W × H`` box covers exactly ``W·H``
-    pixels. OpenCV's ``fillPoly`` also fills pixels the outline merely touches on the
-    right and bottom, which would bias every mask by half a pixel.
+
+def rasterise_polygons(polygons_px: Sequence[np.ndarray], height: int, width: int) -> np.ndarray:
+    """Fill polygons given in continuous pixel coordinates: a pixel is in when its centre is
+    inside the polygon or on its outline.
+
+    Centre sampling (even-odd rule per polygon, polygons of one object OR-ed together),
+    so a ``W × H`` box with integer corners covers exactly ``W·H`` pixels and polygons
+    sharing an edge between pixel centres neither overlap nor leave a gap. Centres *on*
+    the outline (within :data:`BOUNDARY_TOL_PX`) are inside: contour tracers — OpenCV's
+    ``findContours``, ``coglance sim dataset``, most label converters — write outlines
+    through the centres of the mask's boundary pixels, and those pixels belong to the
+    mask (measured on simulator labels: dropping them shrank the median mask by 6 % and
+    small masks by up to 30 %). The polygon is scanned four times, shifted by
+    ``(±t, ±t)`` with ``t`` = the tolerance, and the results OR-ed: a centre within
+    ``t`` of any edge, on either side, is inside at least one copy.
 
     Returns
     -------
@@ -118,33 +144,41 @@ def rasterise_polygons(polygons_px: Sequence[np.ndarray], height: int, width: in
         ``(height, width)`` bool.
     """
     mask = np.zeros((height, width), bool)
+    t = BOUNDARY_TOL_PX
     for poly in polygons_px:
         p = np.asarray(poly, np.float64).reshape(-1, 2)
         if len(p) < 3:
             continue
-        q = np.roll(p, -1, axis=0)
-        x0, y0, x1, y1 = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
-        r_lo = max(int(np.floor(p[:, 1].min() - 0.5)), 0)
-        r_hi = min(int(np.ceil(p[:, 1].max() - 0.5)) + 1, height)
-        if r_hi <= r_lo:
-            continue
-        yc = np.arange(r_lo, r_hi, dtype=np.float64)[:, None] + 0.5  # row centres (R, 1)
-        # An edge crosses a row centre when y0 <= yc < y1 or y1 <= yc < y0 (half-open).
-        crosses = ((y0 <= yc) & (yc < y1)) | ((y1 <= yc) & (yc < y0))
-        dy = np.where(y1 != y0, y1 - y0, 1.0)
-        xc = x0 + (yc - y0) * (x1 - x0) / dy
-        rows, edges = np.nonzero(crosses)
-        c_lo = max(int(np.floor(p[:, 0].min() - 0.5)), 0)
-        c_hi = min(int(np.ceil(p[:, 0].max() - 0.5)) + 1, width)
-        if c_hi <= c_lo or not len(rows):
-            continue
-        # Pixel c is right of a crossing at x when c + 0.5 >= x, i.e. c >= ceil(x - 0.5).
-        cols = np.clip(np.ceil(xc[rows, edges] - 0.5), c_lo, c_hi).astype(np.int64) - c_lo
-        counts = np.zeros((r_hi - r_lo, c_hi - c_lo + 1), np.int32)
-        np.add.at(counts, (rows, cols), 1)
-        inside = (np.cumsum(counts[:, :-1], axis=1) % 2).astype(bool)
-        mask[r_lo:r_hi, c_lo:c_hi] |= inside
+        for shift in ((-t, -t), (t, -t), (-t, t), (t, t)):
+            _fill_half_open(p + shift, mask)
     return mask
+
+
+def _fill_half_open(p: np.ndarray, mask: np.ndarray) -> None:
+    """OR into ``mask`` the pixels whose centres are inside ``p`` (half-open spans)."""
+    height, width = mask.shape
+    q = np.roll(p, -1, axis=0)
+    x0, y0, x1, y1 = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
+    r_lo = max(int(np.floor(p[:, 1].min() - 0.5)), 0)
+    r_hi = min(int(np.ceil(p[:, 1].max() - 0.5)) + 1, height)
+    if r_hi <= r_lo:
+        return
+    yc = np.arange(r_lo, r_hi, dtype=np.float64)[:, None] + 0.5  # row centres (R, 1)
+    # An edge crosses a row centre when y0 <= yc < y1 or y1 <= yc < y0 (half-open).
+    crosses = ((y0 <= yc) & (yc < y1)) | ((y1 <= yc) & (yc < y0))
+    dy = np.where(y1 != y0, y1 - y0, 1.0)
+    xc = x0 + (yc - y0) * (x1 - x0) / dy
+    rows, edges = np.nonzero(crosses)
+    c_lo = max(int(np.floor(p[:, 0].min() - 0.5)), 0)
+    c_hi = min(int(np.ceil(p[:, 0].max() - 0.5)) + 1, width)
+    if c_hi <= c_lo or not len(rows):
+        return
+    # Pixel c is right of a crossing at x when c + 0.5 >= x, i.e. c >= ceil(x - 0.5).
+    cols = np.clip(np.ceil(xc[rows, edges] - 0.5), c_lo, c_hi).astype(np.int64) - c_lo
+    counts = np.zeros((r_hi - r_lo, c_hi - c_lo + 1), np.int32)
+    np.add.at(counts, (rows, cols), 1)
+    inside = (np.cumsum(counts[:, :-1], axis=1) % 2).astype(bool)
+    mask[r_lo:r_hi, c_lo:c_hi] |= inside
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -160,8 +194,9 @@ class LabelledImage:
     def name(self) -> str:
         return self.image_path.stem
 
-    def load(self, *, with_masks: bool = True) -> Sample:
-        """Read the image (and metadata) and convert annotations to pixels."""
+    def load(self, *, with_masks: bool = True, with_meta: bool = True) -> Sample:
+        """Read the image (and, with ``with_meta``, its metadata) and convert annotations
+        to pixels."""
         from perception.data.coco import rle_decode
         from perception.data.metadata import read_metadata
 
@@ -169,6 +204,7 @@ class LabelledImage:
         h, w = img.shape[:2]
         scale = np.array([w, h], np.float64)
         ids, boxes, masks = [], [], []
+        box_only: list[bool] = []
         for a in self.annotations:
             mask = None
             if with_masks and a.has_mask:
@@ -203,19 +239,40 @@ class LabelledImage:
                 continue
             ids.append(a.class_id)
             boxes.append(box)
+            box_only.append(not a.has_mask)
             if mask is not None:
                 masks.append(mask)
-        meta = self.meta
-        if meta is None and self.meta_path is not None:
+        meta = self.meta if with_meta else None
+        if with_meta and self.meta_path is not None:
             meta = read_metadata(self.meta_path, image_size=(w, h))
+        boxes_px = np.array(boxes, np.float64).reshape(-1, 4)
         return Sample(
             image_bgr=img,
             class_ids=np.array(ids, np.int64),
-            boxes_px=np.array(boxes, np.float64).reshape(-1, 4),
+            boxes_px=boxes_px,
             masks=np.array(masks, bool).reshape(-1, h, w) if with_masks else None,
             meta=meta,
             name=self.name,
+            visible_fraction=_visible_fractions(boxes_px, box_only, meta),
         )
+
+
+def _visible_fractions(
+    boxes_px: np.ndarray, box_only: list[bool], meta: FrameMetadata | None
+) -> np.ndarray | None:
+    """Visible fraction per box object from the metadata's targets (see :class:`Sample`)."""
+    if meta is None or meta.targets is None:
+        return None
+    known = [t for t in meta.targets if t.box_px is not None and t.visible_fraction is not None]
+    out = np.full(len(boxes_px), -1.0)
+    if not known or not len(boxes_px):
+        return out
+    iou = box_iou(boxes_px, np.array([t.box_px for t in known]))
+    for i in range(len(boxes_px)):
+        j = int(np.argmax(iou[i]))
+        if box_only[i] and iou[i, j] >= TARGET_MATCH_IOU:
+            out[i] = known[j].visible_fraction
+    return out
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

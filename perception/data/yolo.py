@@ -7,14 +7,19 @@
     val: images/val
     test: images/test       # optional
     names: [ground, either, both]      # or {0: ground, 1: either, 2: both}
+    labels: labels          # optional (ours): name of the label folder, default labels
     metadata: metadata      # optional (ours): folder of per-frame JSON, see below
 
 Each image ``…/images/<split>/<stem>.png|jpg`` has ``…/labels/<split>/<stem>.txt`` (the
-last ``images`` folder of its path replaced by ``labels``; a missing file = no objects)
-with one object per line, coordinates normalised by the image size:
+last ``images`` folder of its path replaced by ``labels``, or by the YAML's ``labels``
+folder name; a missing file = no objects) with one object per line, coordinates
+normalised by the image size:
 
 * segmentation: ``cls x1 y1 x2 y2 … xn yn`` (a polygon, n ≥ 3),
 * detection: ``cls cx cy w h``.
+
+``coglance sim dataset`` writes ``dataset.yaml`` (occlusions, ``labels/``) and
+``detect.yaml`` (``labels: labels_detect``, people and distractors) over the same images.
 
 Per-frame metadata JSON (:mod:`perception.data.metadata`) is looked up, first found
 wins, at ``<metadata>/<split>/<stem>.json``, ``<metadata>/<stem>.json`` for
@@ -71,12 +76,12 @@ def read_yolo_yaml(path: Path) -> dict[str, Any]:
     return {**doc, "path": root, "names": [str(n) for n in names], "_file": path}
 
 
-def label_path_for(image: Path) -> Path:
-    """Ultralytics' rule: the last ``images`` folder → ``labels``, suffix → ``.txt``."""
+def label_path_for(image: Path, labels_dir: str = "labels") -> Path:
+    """Ultralytics' rule: the last ``images`` folder → ``labels_dir``, suffix → ``.txt``."""
     parts = list(image.parts)
     for i in range(len(parts) - 2, -1, -1):
         if parts[i] == "images":
-            parts[i] = "labels"
+            parts[i] = labels_dir
             return Path(*parts).with_suffix(".txt")
     return image.with_suffix(".txt")
 
@@ -166,9 +171,14 @@ def read_yolo_split(yaml_path: Path, split: str) -> LabelledSet:
     root: Path = doc["path"]
     names: Sequence[str] = doc["names"]
     meta_dir = doc.get("metadata")
+    labels_dir = doc.get("labels") or "labels"
+    if not isinstance(labels_dir, str) or "/" in labels_dir or "\\" in labels_dir:
+        raise PerceptionError(
+            f"{yaml_path}: labels: must be a folder name (e.g. labels_detect), got {labels_dir!r}"
+        )
     images = []
     for img in _list_images(root, entry, Path(yaml_path), split):
-        lbl = label_path_for(img)
+        lbl = label_path_for(img, labels_dir)
         anns = _parse_label_file(lbl, len(names)) if lbl.is_file() else []
         images.append(
             LabelledImage(

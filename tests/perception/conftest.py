@@ -61,3 +61,15 @@ def trained_occ(occ_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Tra
 @pytest.fixture(scope="session")
 def trained_det(det_data: Path, tmp_path_factory: pytest.TempPathFactory) -> TrainResult:
     return _train(Task.DETECTOR, det_data, tmp_path_factory.mktemp("run_det"), epochs=6)
+
+
+@pytest.fixture(scope="session")
+def sim_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small dataset from the simulator (``coglance sim dataset``): 30 frames, 5 scenes,
+    a third of them from the ground robot; train/val/test split by scene."""
+    from sim.dataset import DatasetConfig, generate_dataset
+
+    out = tmp_path_factory.mktemp("sim") / "ds"
+    cfg = DatasetConfig(scenario=None, frames=30, seed=5, frames_per_scene=6, ground_fraction=0.35)
+    generate_dataset(cfg, out, workers=1, progress=False)
+    return out

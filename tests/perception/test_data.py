@@ -235,9 +235,28 @@ def test_rasterise_matches_pixel_centres() -> None:
     tri = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
     m = rasterise_polygons([tri], 10, 10)
     rows, cols = np.nonzero(m)
-    # A pixel is in when its centre (c + .5, r + .5) is inside x + y < 10.
+    # A pixel is in when its centre (c + .5, r + .5) is inside or on x + y <= 10: the
+    # 45 inside and the 10 whose centres lie on the hypotenuse.
     assert ((cols + 0.5) + (rows + 0.5) <= 10.0 + 1e-9).all()
-    assert m.sum() == 45
+    assert m.sum() == 55
+    assert rasterise_polygons([tri - 0.02], 10, 10).sum() == 45  # those centres now outside
+
+
+def test_contours_through_boundary_pixel_centres_give_the_mask_back() -> None:
+    # What contour tracers (OpenCV, the simulator's label writer) produce: outlines
+    # through the centres of the boundary pixels, rounded as YOLO labels are.
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        truth = np.zeros((60, 80), np.uint8)
+        for _ in range(3):
+            c = (int(rng.integers(10, 70)), int(rng.integers(10, 50)))
+            axes = (int(rng.integers(3, 15)), int(rng.integers(3, 12)))
+            cv2.ellipse(truth, c, axes, float(rng.uniform(0, 180)), 0, 360, 1, -1)
+        contours, _ = cv2.findContours(truth, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        polys = [np.round((c.reshape(-1, 2) + 0.5) / [80, 60], 6) * [80, 60] for c in contours]
+        m = rasterise_polygons(polys, 60, 80)
+        # Exact but for one-pixel-wide spurs (zero-area in a polygon) and pinched holes.
+        assert (m != truth.astype(bool)).sum() <= 2 < int(truth.sum()) // 10
 
 
 def test_polygons_sharing_an_edge_neither_overlap_nor_leave_a_gap() -> None:
