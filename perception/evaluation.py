@@ -20,13 +20,20 @@ Occlusion metrics at a confidence threshold (paper, Tables model-level and per-c
 Detection metrics: per class ``c`` precision = matched predictions labelled ``c``
 whose truth is ``c`` / predictions labelled ``c``, recall = the same / truths of ``c``;
 accuracy = matched pairs with the right label / matched pairs; and all of these per
-view (aerial / ground / unknown) when frames say their view.
+view (aerial / ground / unknown) when frames say their view. When the data give each
+true box its visible fraction (:attr:`perception.data.samples.Sample.visible_fraction`),
+``visibility`` holds the per-class recall over the truths at least
+:data:`VISIBLE_MIN_FRACTION` visible, overall and per view.
 
-Score export (for ``coglance calibrate``): one *unit* per prediction above the
-threshold that overlaps a true object (IoU ≥ :data:`UNIT_MIN_IOU` with its best
-truth): its softmax, the true label of that truth, and ``correct`` = it won a match
-(IoU ≥ 0.5, one-to-one) **and** its argmax label is right. Predictions that overlap
-nothing have no true label and are left out (counted in the report).
+Score export (for ``coglance calibrate``): one *unit* per prediction at or above the
+threshold: its softmax, a true label, and ``correct``. A prediction that won a match
+(IoU ≥ 0.5, one-to-one) has its truth's label, and is correct when its argmax is that
+label (for occlusions: mask and label jointly, the paper's definition). Every other
+prediction — nothing there, a duplicate, a mask that misses its object — is a false
+positive: label ``-1`` ("no true class"), never correct. ``uq`` counts those as errors
+in stage 1 and leaves them out of the conformal stage. ``nearest_label`` keeps, for
+audit, the class of the truth a false positive overlaps most (IoU ≥
+:data:`UNIT_MIN_IOU`; else ``-1``).
 """
 
 from __future__ import annotations
@@ -42,15 +49,21 @@ from perception.decode import RawPredictions, box_iou, mask_iou
 from perception.types import View
 
 __all__ = [
+    "NO_TRUE_CLASS",
     "THRESHOLD_GRID",
     "UNIT_MIN_IOU",
+    "VISIBLE_MIN_FRACTION",
     "DetectionEvaluator",
     "OcclusionEvaluator",
     "make_evaluator",
 ]
 
-#: Below this IoU with every truth, a prediction has no true label (not a score unit).
+#: A false positive's ``nearest_label`` is recorded when it overlaps a truth this much.
 UNIT_MIN_IOU = 0.1
+#: Label of a score unit that is no true object (what ``uq`` reads as "no true class").
+NO_TRUE_CLASS = -1
+#: People at least this visible count for the detector's recall target.
+VISIBLE_MIN_FRACTION = 0.3
 #: Confidence thresholds scanned for the best operating point.
 THRESHOLD_GRID = np.round(np.arange(0.05, 0.951, 0.025), 3)
 
@@ -85,6 +98,7 @@ class _Store:
     gt_view: list[str] = field(default_factory=list)
     gt_match_score: list[float] = field(default_factory=list)  # score of its match or -1
     gt_match_label: list[int] = field(default_factory=list)  # predicted label of match
+    gt_visible: list[float] = field(default_factory=list)  # visible fraction or -1
     images: int = 0
 
     def arrays(self, k: int) -> dict[str, np.ndarray]:
@@ -103,6 +117,7 @@ class _Store:
             "gt_view": np.array(self.gt_view, dtype=object),
             "gt_match_score": np.array(self.gt_match_score, np.float64),
             "gt_match_label": np.array(self.gt_match_label, np.int64),
+            "gt_visible": np.array(self.gt_visible, np.float64),
         }
 
 
@@ -144,8 +159,12 @@ class _Evaluator:
         gt_masks: np.ndarray | None = None,
         view: View | None = None,
         image: str = "",
+        gt_visible: np.ndarray | None = None,
     ) -> None:
-        """Record one image: its predictions (any threshold floor) and its truths."""
+        """Record one image: its predictions (any threshold floor) and its truths.
+
+        ``gt_visible`` is each truth's visible fraction (``-1`` or ``None``: unknown).
+        """
         s = self._s
         s.images += 1
         order = np.argsort(-pred.scores, kind="stable")
@@ -192,6 +211,8 @@ class _Evaluator:
         s.gt_view.extend([vname] * len(gt))
         s.gt_match_score.extend(float(v) for v in gt_score)
         s.gt_match_label.extend(int(v) for v in gt_plabel)
+        vis = np.full(len(gt), -1.0) if gt_visible is None else np.asarray(gt_visible, float)
+        s.gt_visible.extend(float(v) for v in vis)
 
     def add_sample(self, pred: RawPredictions, sample: Sample) -> None:
         """Record one image given as a loaded dataset :class:`Sample`."""
@@ -202,6 +223,7 @@ class _Evaluator:
             gt_masks=sample.masks,
             view=sample.meta.view if sample.meta else None,
             image=sample.name,
+            gt_visible=sample.visible_fraction,
         )
 
     @property
@@ -274,9 +296,10 @@ class _Evaluator:
     def score_units(self, threshold: float) -> dict[str, np.ndarray]:
         """Arrays for the calibration ``.npz`` (see the module docstring)."""
         a = self._s.arrays(len(self.class_names))
-        sel = (a["score"] >= threshold) & (a["best_iou"] >= UNIT_MIN_IOU)
-        label = np.where(a["matched"], a["match_label"], a["best_label"])[sel]
+        sel = a["score"] >= threshold
+        label = np.where(a["matched"], a["match_label"], NO_TRUE_CLASS)[sel]
         correct = (a["matched"] & (a["pred_label"] == a["match_label"]))[sel]
+        near = np.where(a["best_iou"] >= UNIT_MIN_IOU, a["best_label"], NO_TRUE_CLASS)
         view_code = {"aerial": 0, "ground": 1, "unknown": -1}
         return {
             "probs": a["probs"][sel],
@@ -285,13 +308,14 @@ class _Evaluator:
             "class_names": np.array(self.class_names),
             "confidence": a["score"][sel],
             "iou": np.where(a["matched"], a["match_iou"], a["best_iou"])[sel],
+            "nearest_label": np.where(a["matched"], a["match_label"], near)[sel].astype(np.int64),
             "view": np.array([view_code[v] for v in a["pred_view"][sel]], np.int8),
             "image": np.array([str(v) for v in a["pred_image"][sel]]),
         }
 
-    def _excluded(self, threshold: float) -> int:
+    def _false_positives(self, threshold: float) -> int:
         a = self._s.arrays(len(self.class_names))
-        return int(((a["score"] >= threshold) & (a["best_iou"] < UNIT_MIN_IOU)).sum())
+        return int(((a["score"] >= threshold) & ~a["matched"]).sum())
 
 
 class OcclusionEvaluator(_Evaluator):
@@ -326,7 +350,7 @@ class OcclusionEvaluator(_Evaluator):
             "images": self.num_images,
             **summary,
             "per_class": per_class,
-            "score_units_excluded_no_overlap": self._excluded(threshold),
+            "score_units_no_true_class": self._false_positives(threshold),
         }
 
 
@@ -368,7 +392,40 @@ class DetectionEvaluator(_Evaluator):
             **summary,
             "per_class": per_class,
             "by_view": by_view,
-            "score_units_excluded_no_overlap": self._excluded(threshold),
+            "visibility": self._visibility(a, threshold),
+            "score_units_no_true_class": self._false_positives(threshold),
+        }
+
+    def _visibility(self, a: dict[str, np.ndarray], t: float) -> dict[str, Any] | None:
+        """Recall per class over truths at least :data:`VISIBLE_MIN_FRACTION` visible."""
+        vis = a["gt_visible"]
+        known = vis >= 0
+        if not known.any():
+            return None
+
+        def table(sel: np.ndarray) -> dict[str, Any]:
+            out = {}
+            for k, name in enumerate(self.class_names):
+                of_k = sel & (a["gt_label"] == k) & (vis >= VISIBLE_MIN_FRACTION)
+                found = of_k & (a["gt_match_score"] >= t)
+                right = found & (a["gt_match_label"] == k)
+                out[name] = {
+                    "n_true": int(of_k.sum()),
+                    "recall": _ratio(int(right.sum()), int(of_k.sum())),
+                    "recall_any_label": _ratio(int(found.sum()), int(of_k.sum())),
+                }
+            return out
+
+        by_view = {
+            v: table(known & (a["gt_view"] == v))
+            for v in ("aerial", "ground", "unknown")
+            if (known & (a["gt_view"] == v)).any()
+        }
+        return {
+            "min_fraction": VISIBLE_MIN_FRACTION,
+            "n_unknown": int((~known).sum()),
+            "per_class": table(known),
+            "by_view": by_view,
         }
 
 

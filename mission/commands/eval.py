@@ -73,6 +73,18 @@ def _text(r: dict[str, Any]) -> str:
             f"  view {view:<7} true {row['n_true']:>5}  P {_f(row['precision'])} "
             f"R {_f(row['recall'])} accuracy {_f(row['accuracy'])}"
         )
+    vis = r.get("visibility")
+    if vis:
+        share = f"{vis['min_fraction']:.0%}"
+        for name, row in vis["per_class"].items():
+            per_view = ", ".join(
+                f"{v} {_f(t[name]['recall']).strip()} of {t[name]['n_true']}"
+                for v, t in vis["by_view"].items()
+            )
+            lines.append(
+                f"  {name} ≥ {share} visible: recall {_f(row['recall'])} of {row['n_true']}"
+                + (f" ({per_view})" if per_view else "")
+            )
     lines.append(
         f"  best joint F1 {r['best_joint_f1']:.3f} at conf {r['best_joint_f1_threshold']:.3f}"
     )

@@ -39,15 +39,19 @@ def test_eval_json_and_calibration_scores(
     for key in ("precision", "recall", "f1", "allocation_accuracy"):
         assert 0.0 <= r[key] <= 1.0
     assert set(r["per_class"]) == {"ground", "either", "both"}
-    # What `coglance calibrate` reads: probs (n, K) rows summing to 1, int labels 0..K-1.
+    # What `coglance calibrate` reads: probs (n, K) rows summing to 1, int labels 0..K-1,
+    # -1 for every prediction that matched no true mask (one unit per prediction).
     d = np.load(npz)
     n = r["scores_units"]
-    assert n > 0 and d["probs"].shape == (n, 3)
+    assert n == r["n_predictions"] and d["probs"].shape == (n, 3)
     assert np.allclose(d["probs"].sum(1), 1.0)
-    assert d["labels"].dtype.kind == "i" and set(d["labels"]) <= {0, 1, 2}
+    assert d["labels"].dtype.kind == "i" and set(d["labels"]) <= {-1, 0, 1, 2}
+    assert (d["labels"] == -1).sum() == r["n_predictions"] - r["n_matched"]
+    assert r["score_units_no_true_class"] == r["n_predictions"] - r["n_matched"]
     assert d["correct"].dtype == bool and d["class_names"].tolist() == ["ground", "either", "both"]
-    # "correct" = matched mask and right label: at most the matched, right-labelled count.
-    assert d["correct"].sum() <= round(r["n_matched"] * r["allocation_accuracy"])
+    # "correct" = matched mask and right label: exactly the matched, right-labelled count.
+    assert d["correct"].sum() == round(r["n_matched"] * r["allocation_accuracy"])
+    assert not d["correct"][d["labels"] == -1].any()
 
 
 def test_export_then_eval_the_onnx_on_coco_gives_the_same_numbers(

@@ -75,12 +75,25 @@ def test_occlusion_per_class_table(occ: OcclusionEvaluator) -> None:
 
 def test_score_units_for_calibration(occ: OcclusionEvaluator) -> None:
     u = occ.score_units(0.5)
-    assert u["labels"].tolist() == [0, 1, 0]  # A, B (true label of GT1), C (its overlap)
+    # A and B matched (their truths' labels); C, a duplicate of GT0, is a false positive.
+    assert u["labels"].tolist() == [0, 1, -1]
     assert u["correct"].tolist() == [True, False, False]
+    assert u["nearest_label"].tolist() == [0, 1, 0]  # C lies on GT0
     assert np.allclose(u["probs"].sum(1), 1.0) and u["probs"].shape == (3, 3)
     assert u["class_names"].tolist() == ["ground", "either", "both"]
-    assert occ.report(0.1)["score_units_excluded_no_overlap"] == 1  # D has no true label
-    assert len(occ.score_units(0.1)["labels"]) == 3
+    low = occ.score_units(0.1)  # every prediction is a unit; D (on nothing) too
+    assert low["labels"].tolist() == [0, 1, -1, -1] and low["nearest_label"][3] == -1
+    assert occ.report(0.1)["score_units_no_true_class"] == 2
+
+
+def test_score_units_are_what_calibrate_reads(occ: OcclusionEvaluator, tmp_path) -> None:
+    from uq.scores import load_scores
+
+    path = tmp_path / "u.npz"
+    np.savez(path, **occ.score_units(0.1))
+    s = load_scores(path)
+    assert s.labels.tolist() == [0, 1, -1, -1] and s.correct is not None
+    assert s.class_names == ("ground", "either", "both")
 
 
 def test_best_threshold_maximises_joint_f1(occ: OcclusionEvaluator) -> None:
@@ -152,3 +165,23 @@ def test_detection_per_class_and_by_view() -> None:
     assert "unknown" not in r["by_view"]
     u = ev.score_units(0.5)
     assert u["view"].tolist() == [0, 1, 1] and u["correct"].tolist() == [False, True, True]
+    assert r["visibility"] is None  # no visible fractions given
+
+
+def test_person_recall_counts_only_people_at_least_30_percent_visible() -> None:
+    ev = DetectionEvaluator(("person", "distractor"))
+    gt = np.array([[0, 0, 10, 20], [30, 0, 34, 20], [50, 0, 56, 20]], float)
+    ev.add(  # the two well-visible people are found (one mislabelled), the hidden one not
+        RawPredictions(
+            boxes=gt[:2], scores=np.array([0.9, 0.8]), probs=np.array([[0.9, 0.1], [0.4, 0.6]])
+        ),
+        gt_class_ids=np.array([0, 0, 0]),
+        gt_boxes=gt,
+        view=View.GROUND,
+        gt_visible=np.array([1.0, 0.45, 0.1]),
+    )
+    v = ev.report(0.5)["visibility"]
+    assert v["min_fraction"] == 0.3 and v["n_unknown"] == 0
+    assert v["per_class"]["person"] == {"n_true": 2, "recall": 0.5, "recall_any_label": 1.0}
+    assert v["by_view"]["ground"]["person"]["n_true"] == 2 and "aerial" not in v["by_view"]
+    assert ev.report(0.5)["per_class"]["person"]["recall"] == pytest.approx(1 / 3)
