@@ -44,7 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:1 …")
-    p.add_argument("--arch", default="nano", choices=["nano", "small", "tiny"])
+    p.add_argument(
+        "--arch",
+        default="nano",
+        choices=["nano", "nano-s4", "small", "tiny"],
+        help="network size (default nano; nano-s4: heads at stride 4, for small objects)",
+    )
     p.add_argument("--lr", type=float, default=1e-2)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--no-augment", action="store_true", help="train without augmentation")

@@ -4,11 +4,12 @@ One network shape serves both models (:class:`CentreNet`):
 
 * a depthwise-separable backbone to stride 32 with a global-context branch (the
   platform label of an occlusion depends on what is around it),
-* a top-down feature pyramid back to stride 8,
-* heads at stride 8: an *objectness centre heatmap* (one channel: "an object is
-  centred here"), a *class softmax* (platform label, or person/distractor), a box as
-  distances to its four sides, and — occlusion model only — *mask coefficients* that
-  combine *prototype masks* predicted at stride 4 (as in YOLACT / YOLO-seg).
+* a top-down feature pyramid back to stride 8 (4 for stride-4 heads),
+* heads at stride 8 (or 4, :attr:`Architecture.head_stride`): an *objectness centre
+  heatmap* (one channel: "an object is centred here"), a *class softmax* (platform
+  label, or person/distractor), a box as distances to its four sides, and — occlusion
+  model only — *mask coefficients* that combine *prototype masks* predicted at stride
+  4 (as in YOLACT / YOLO-seg).
 
 An instance is a local maximum of the heatmap; its mask is
 ``sigmoid(coefficients · prototypes)`` cropped to its box. Touching occluders are
@@ -57,6 +58,13 @@ class Architecture:
     neck: int = 64
     head: int = 64
     protos: int = 16
+    #: Output stride of the heads: 8, or 4 for small objects (people 5–10 px wide in
+    #: 320×240 frames): the pyramid then goes down to stride 4 as well.
+    head_stride: int = 8
+
+    def __post_init__(self) -> None:
+        if self.head_stride not in (4, 8):
+            raise ValueError(f"head_stride must be 4 or 8, got {self.head_stride}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -70,6 +78,7 @@ class Architecture:
             neck=int(d["neck"]),
             head=int(d["head"]),
             protos=int(d["protos"]),
+            head_stride=int(d.get("head_stride", 8)),  # cards before it existed: 8
         )
 
 
@@ -83,7 +92,6 @@ def _stage(c_in: int, c_out: int, depth: int, dilate_last: bool = False) -> nn.S
 class CentreNet(nn.Module):
     """The network; ``task`` decides whether the mask branch exists."""
 
-    stride = 8
     proto_stride = 4
 
     def __init__(self, task: Task, num_classes: int, arch: Architecture) -> None:
@@ -91,6 +99,7 @@ class CentreNet(nn.Module):
         self.task = task
         self.num_classes = num_classes
         self.arch = arch
+        self.stride = arch.head_stride
         w0, w1, w2, w3, w4 = arch.widths
         d1, d2, d3, d4 = arch.depths
         n, h = arch.neck, arch.head
@@ -113,9 +122,12 @@ class CentreNet(nn.Module):
         self.box = nn.Conv2d(h, 4, 1)
         assert self.heat.bias is not None
         nn.init.constant_(self.heat.bias, _HEAT_BIAS)
+        if task is Task.OCCLUSION or self.stride == 4:
+            self.lat4 = ConvBNAct(w1, n, 1)
+        if self.stride == 4:
+            self.smooth4 = DWSeparable(n, n)
         if task is Task.OCCLUSION:
             self.coef = nn.Conv2d(h, arch.protos, 1)
-            self.lat4 = ConvBNAct(w1, n, 1)
             self.proto = nn.Sequential(DWSeparable(n, n), nn.Conv2d(n, arch.protos, 1))
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -135,7 +147,10 @@ class CentreNet(nn.Module):
         p = self.lat32(f32)
         p = self.smooth16(self.lat16(f16) + F.interpolate(p, scale_factor=2.0, mode="nearest"))
         p8 = self.smooth8(self.lat8(f8) + F.interpolate(p, scale_factor=2.0, mode="nearest"))
-        hs = self.head_stem(p8)
+        p4 = None
+        if self.task is Task.OCCLUSION or self.stride == 4:
+            p4 = self.lat4(f4) + F.interpolate(p8, scale_factor=2.0, mode="nearest")
+        hs = self.head_stem(self.smooth4(p4) if self.stride == 4 else p8)
         hb = self.heat_branch(hs)
         bb = self.box_branch(hs)
         out = {
@@ -146,8 +161,7 @@ class CentreNet(nn.Module):
         }
         if self.task is Task.OCCLUSION:
             out["coef"] = self.coef(bb)
-            up = F.interpolate(p8, scale_factor=2.0, mode="nearest")
-            out["protos"] = self.proto(self.lat4(f4) + up)
+            out["protos"] = self.proto(p4)
         return out
 
 

@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 from coglance.errors import PerceptionError
 from perception.data.discover import open_dataset
-from perception.data.samples import LabelledSet, Task
+from perception.data.samples import LabelledSet, Sample, Task
 from perception.decode import decode_centrenet
 from perception.evaluation import DetectionEvaluator, OcclusionEvaluator, make_evaluator
 from perception.letterbox import Letterbox
@@ -66,6 +66,8 @@ ARCHITECTURES: dict[str, Architecture] = {
     "tiny": Architecture(
         widths=(8, 16, 24, 32, 48), depths=(1, 1, 1, 1), neck=24, head=24, protos=8
     ),
+    # nano with its heads at stride 4: for small objects (the person detector).
+    "nano-s4": Architecture(head_stride=4),
 }
 
 _FINAL_LR_FRACTION = 0.05
@@ -182,6 +184,43 @@ def _param_groups(net: torch.nn.Module, wd: float) -> list[dict[str, Any]]:
     return [{"params": decay, "weight_decay": wd}, {"params": no_decay, "weight_decay": 0.0}]
 
 
+class _SampleCache:
+    """Decoded training samples kept in memory (up to a byte budget), masks bit-packed.
+
+    Decoding a noisy 320×240 PNG and rasterising its polygons cost more than the
+    augmentation; every epoch needs the same decoded pixels, so they are kept. Metadata
+    is not loaded for training (nothing in the loss or the fitness needs it).
+    """
+
+    def __init__(self, with_masks: bool, budget_bytes: int) -> None:
+        self.with_masks = with_masks
+        self.budget = budget_bytes
+        self.used = 0
+        self._items: dict[tuple[int, int], tuple[Any, ...]] = {}
+
+    def get(self, data: LabelledSet, i: int) -> Sample:
+        key = (id(data), i)
+        hit = self._items.get(key)
+        if hit is not None:
+            img, ids, boxes, packed, name = hit
+            masks = None
+            if packed is not None:
+                h, w = img.shape[:2]
+                masks = np.unpackbits(packed, axis=-1, count=w).astype(bool).reshape(-1, h, w)
+            return Sample(image_bgr=img, class_ids=ids, boxes_px=boxes, masks=masks, name=name)
+        s = data.images[i].load(with_masks=self.with_masks, with_meta=False)
+        packed = None if s.masks is None else np.packbits(s.masks, axis=-1)
+        size = s.image_bgr.nbytes + (0 if packed is None else packed.nbytes)
+        if self.used + size <= self.budget:
+            self._items[key] = (s.image_bgr, s.class_ids, s.boxes_px, packed, s.name)
+            self.used += size
+        return s
+
+
+#: Memory for decoded training and validation samples (~0.3 MB per 320×240 frame).
+_CACHE_BUDGET_BYTES = 3 * 2**30
+
+
 class _Batcher:
     """Loads, augments and collates batches for one network input size."""
 
@@ -192,11 +231,12 @@ class _Batcher:
         self.with_masks = card.task is Task.OCCLUSION
         rot = 5.0 if self.with_masks else 0.0  # boxes of rotated objects grow; keep them tight
         self.aug = AugmentConfig(rotate_deg=rot) if cfg.augment else None
+        self.cache = _SampleCache(self.with_masks, _CACHE_BUDGET_BYTES)
 
     def make(self, data: LabelledSet, idx, rng: np.random.Generator | None):
         samples, prepared, targets = [], [], []
         for i in idx:
-            s = data.images[int(i)].load(with_masks=self.with_masks)
+            s = self.cache.get(data, int(i))
             p = prepare_sample(
                 s,
                 in_w=self.w,
@@ -354,6 +394,7 @@ def train(
         class_names=train_set.class_names,
         input_hw=cfg.input_hw,
         architecture=ARCHITECTURES[cfg.arch].to_dict(),
+        stride=ARCHITECTURES[cfg.arch].head_stride,
         trained_on=str(cfg.data),
     )
     torch.manual_seed(cfg.seed)
