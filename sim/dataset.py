@@ -56,6 +56,7 @@ from sim.world import World
 
 __all__ = [
     "DETECT_CLASSES",
+    "SCENE_PEOPLE_PER_HA",
     "SPLITS",
     "DatasetConfig",
     "SceneJob",
@@ -97,6 +98,10 @@ class DatasetConfig:
     min_mask_px, min_box_px
         Smallest occlusion mask and visible person/distractor written as a label;
         default 40 and 12 pixels at 320×240, scaled with the image area.
+    people_per_ha
+        People per hectare in each scene (distractors and occluders keep the
+        scenario's densities); more people give a person detector more examples per
+        frame.
     """
 
     scenario: Scenario | None
@@ -109,8 +114,11 @@ class DatasetConfig:
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     min_mask_px: int | None = None
     min_box_px: int | None = None
+    people_per_ha: float = SCENE_PEOPLE_PER_HA
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.people_per_ha <= 1000.0:
+            raise SimulationError(f"people_per_ha must be in (0, 1000], got {self.people_per_ha}")
         if self.frames < 1:
             raise SimulationError(f"frames must be >= 1, got {self.frames}")
         if not 1 <= self.frames_per_scene <= 1000:
@@ -147,18 +155,20 @@ class DatasetConfig:
             "split": list(self.split),
             "min_mask_px": self.min_mask_px,
             "min_box_px": self.min_box_px,
+            "people_per_ha": self.people_per_ha,
         }
 
 
 @dataclass(frozen=True, kw_only=True)
 class SceneJob:
-    """One scene to render: its index, seed, scenario, frame count and split."""
+    """One scene to render: its index, seed, scenario, frame count, split, people density."""
 
     index: int
     seed: int
     scenario: Scenario
     frames: int
     split: str
+    people_per_ha: float = SCENE_PEOPLE_PER_HA
 
     @property
     def scene_id(self) -> str:
@@ -184,7 +194,12 @@ def plan_scenes(cfg: DatasetConfig) -> list[SceneJob]:
         scenario = cfg.scenario or (Scenario.CONSTRUCTION if i % 2 == 0 else Scenario.BRUSH)
         jobs.append(
             SceneJob(
-                index=i, seed=int(seeds[i]), scenario=scenario, frames=frames, split=split_of[i]
+                index=i,
+                seed=int(seeds[i]),
+                scenario=scenario,
+                frames=frames,
+                split=split_of[i],
+                people_per_ha=cfg.people_per_ha,
             )
         )
     return jobs
@@ -197,7 +212,7 @@ def scene_world(job: SceneJob) -> World:
     site = rotate(box(-w / 2, -h / 2, w / 2, h / 2), float(rng.uniform(0, 90)), origin=(0, 0))
     fence = Geofence(inclusion_polygons=(site,))  # type: ignore[arg-type]
     return World.generate(
-        fence=fence, scenario=job.scenario, seed=job.seed, people_per_ha=SCENE_PEOPLE_PER_HA
+        fence=fence, scenario=job.scenario, seed=job.seed, people_per_ha=job.people_per_ha
     )
 
 

@@ -72,7 +72,7 @@ def add_scene_options(p: argparse.ArgumentParser, *, frames_default: int | None)
 
 def config_from(args: argparse.Namespace) -> Any:
     from mission.spec import Scenario
-    from sim.dataset import DatasetConfig
+    from sim.dataset import SCENE_PEOPLE_PER_HA, DatasetConfig
 
     return DatasetConfig(
         scenario=None if args.scenario == "mixed" else Scenario(args.scenario),
@@ -83,6 +83,7 @@ def config_from(args: argparse.Namespace) -> Any:
         frames_per_scene=args.frames_per_scene,
         ground_fraction=args.ground_fraction,
         split=getattr(args, "split", (0.8, 0.1, 0.1)),
+        people_per_ha=getattr(args, "people_per_ha", None) or SCENE_PEOPLE_PER_HA,
     )
 
 
@@ -110,6 +111,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=(0.8, 0.1, 0.1),
         metavar="TRAIN,VAL,TEST",
         help="scene shares of the splits (default 0.8,0.1,0.1)",
+    )
+    p.add_argument(
+        "--people-per-ha",
+        type=float,
+        default=None,
+        help="people per hectare in each scene (default 30; distractors keep their density)",
     )
     p.add_argument(
         "--workers", type=int, default=None, help="render processes (default: one per CPU core)"

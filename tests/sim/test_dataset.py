@@ -158,3 +158,20 @@ def test_bad_configurations_are_refused(kwargs: dict) -> None:
     base = dict(scenario=None, frames=10, seed=0)
     with pytest.raises(SimulationError):
         DatasetConfig(**{**base, **kwargs})
+
+
+def test_people_density_adds_people_and_keeps_the_rest_of_the_scene() -> None:
+    from dataclasses import replace
+
+    from sim.dataset import scene_world
+
+    job = plan_scenes(DatasetConfig(scenario=Scenario.BRUSH, frames=16, seed=3))[0]
+    base = scene_world(job)
+    dense = scene_world(replace(job, people_per_ha=90.0))
+    assert len(dense.people) > 2 * len(base.people) > 0
+    assert [o.occluder_id for o in dense.occluders] == [o.occluder_id for o in base.occluders]
+    assert [d.distractor_id for d in dense.distractors] == [
+        d.distractor_id for d in base.distractors
+    ]
+    with pytest.raises(SimulationError, match="people_per_ha"):
+        DatasetConfig(scenario=None, frames=4, seed=0, people_per_ha=0.0)
