@@ -53,6 +53,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--lr", type=float, default=1e-2)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--no-augment", action="store_true", help="train without augmentation")
+    p.add_argument(
+        "--bf16",
+        action="store_true",
+        help="bfloat16 autocast for the forward pass (faster on CPUs with AMX/AVX-512 BF16)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -114,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
             lr=args.lr,
             augment=not args.no_augment,
             threads=args.threads,
+            bf16=args.bf16,
         )
     try:
         result = train(cfg, resume=args.resume, progress=not args.no_progress)

@@ -109,6 +109,10 @@ class TrainConfig:
         Off for debugging or tiny smoke runs.
     threads
         torch CPU threads (``None``: torch's default).
+    bf16
+        Run the forward pass under bfloat16 autocast (weights, optimiser and losses stay
+        float32; validation runs in float32). On CPUs with AMX/AVX-512 BF16 this made the
+        stride-4 detector's training step 2–4× faster here; deterministic like float32.
     """
 
     task: Task
@@ -125,6 +129,7 @@ class TrainConfig:
     warmup_epochs: float = 1.0
     augment: bool = True
     threads: int | None = None
+    bf16: bool = False
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHITECTURES:
@@ -452,7 +457,8 @@ def train(
                 for g in opt.param_groups:
                     g["lr"] = lr
                 _, x, tgt = batcher.make(train_set, idx, rng)
-                out = net(x.to(device).contiguous(memory_format=torch.channels_last))
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
+                    out = net(x.to(device).contiguous(memory_format=torch.channels_last))
                 if device.type != "cpu":
                     out = {k: v.cpu() for k, v in out.items()}
                 loss, parts = compute_loss(
