@@ -5,7 +5,9 @@ points are georeferenced too, as on board), with 1 and 2 onnxruntime threads, ea
 fresh process that never imports PyTorch, and prints the median and p95 milliseconds
 per frame (both models together: letterbox, inference, decoding, georeferencing), the
 inference-only share, and the peak resident memory of that process. Target: ≤ 20 ms per
-frame with 2 threads.
+frame with 2 threads. Frames: 16 held-out simulated aerial frames (fresh scenes,
+rendered before timing starts) in turn, so decoding sees real scenes;
+``--synthetic-frame`` uses one drawn frame instead.
 
 Models: ``--occlusion`` / ``--detector`` paths; else the shipped weights
 (``perception/weights/*.onnx``) when they exist; else randomly initialised networks of
@@ -14,6 +16,10 @@ give random detections: their decoding is pinned to a fixed number of instances 
 frame (``--instances``, at confidence 0) so the decode cost is that of a busy frame.
 
     python bench/perception.py [--frames 300] [--occlusion M.onnx] [--detector M.onnx]
+                               [--sim-frames 16 | --synthetic-frame]
+
+``--georef`` instead measures georeferencing against the simulator's truth (see
+:func:`georef_table`): people's ground points and occlusion footprint IoU.
 
 ``--training`` instead measures the training cost: it draws 128 synthetic 320×240
 frames (the tests' generator), trains each model for 2 epochs with 1 and 2 torch threads
@@ -41,7 +47,7 @@ SHIPPED = REPO / "perception" / "weights"
 TARGET_MS = 20.0
 
 
-def _frame():
+def _synthetic_frame():
     from perception.types import CameraIntrinsics, CameraPose, Frame
 
     rng = np.random.default_rng(0)
@@ -57,6 +63,44 @@ def _frame():
         pose=CameraPose(east_m=0, north_m=0, up_m=10, yaw_deg=0, pitch_deg=-45),
         intrinsics=CameraIntrinsics.from_fov(width_px=320, height_px=240, hfov_deg=70),
     )
+
+
+def _write_sim_frames(folder: Path, n: int) -> None:
+    """Render ``n`` held-out aerial frames (fresh scenes) for the workers to cycle."""
+    import cv2
+
+    from tests.perception.simframes import held_out_frames
+
+    for i, sf in enumerate(held_out_frames(max(1, n // 4), 4)):
+        if i >= n:
+            break
+        cv2.imwrite(str(folder / f"{i:03d}.png"), sf.frame.image_bgr)
+        pose, k = sf.frame.pose, sf.frame.intrinsics
+        assert pose is not None and k is not None
+        (folder / f"{i:03d}.json").write_text(
+            json.dumps({"pose": pose.__dict__, "intrinsics": k.__dict__})
+        )
+
+
+def _frames(folder: str | None) -> list:
+    """The frames the worker cycles through: rendered sim frames, or one synthetic."""
+    if not folder:
+        return [_synthetic_frame()]
+    import cv2
+
+    from perception.types import CameraIntrinsics, CameraPose, Frame
+
+    out = []
+    for png in sorted(Path(folder).glob("*.png")):
+        d = json.loads(png.with_suffix(".json").read_text())
+        out.append(
+            Frame(
+                image_bgr=cv2.imread(str(png)),
+                pose=CameraPose(**d["pose"]),
+                intrinsics=CameraIntrinsics(**d["intrinsics"]),
+            )
+        )
+    return out
 
 
 def _peak_rss_mb() -> float:
@@ -76,11 +120,12 @@ def worker(args: argparse.Namespace) -> None:
     kw = {"threads": args.threads, "spin": args.spin, "conf_threshold": conf, "max_det": k}
     seg = OcclusionSegmenter(args.occlusion, **kw)
     det = PersonDetector(args.detector, **kw)
-    frame = _frame()
+    frames = _frames(args.frame_dir)
     x_occ = np.zeros((1, 3, *seg.backend.input_hw), np.float32)
     x_det = np.zeros((1, 3, *det.backend.input_hw), np.float32)
     total, infer, counts = [], [], []
     for i in range(args.warmup + args.frames):
+        frame = frames[i % len(frames)]
         t0 = time.perf_counter()
         occ = seg.predict(frame)
         dets = det.predict(frame)
@@ -191,6 +236,97 @@ def training_table(args: argparse.Namespace) -> None:
                 print(f"{task:>10} {threads:>7} {ms:>9.1f} {ms * 3000 * 12 / 60000:>20.0f} min")
 
 
+def _pct(values: list[float]) -> str:
+    if not values:
+        return "—"
+    q = np.percentile(values, [25, 50, 75])
+    return f"{q[1]:.3f} [{q[0]:.3f}, {q[2]:.3f}]"
+
+
+def georef_table(args: argparse.Namespace) -> None:
+    """Georeferencing against the simulator: ground points of people, occlusion footprints.
+
+    On fresh held-out aerial scenes with the exact camera pose: (1) people 15–25 m from
+    the camera, at least 90 % visible: the ground point of their true box and of the
+    detection matching it (box IoU ≥ 0.5) vs where they stand; (2) occlusions: IoU of
+    the footprint cast from the predicted mask (matched at mask IoU ≥ 0.5) with the
+    footprint cast from the true mask, and of each with the object's true ENU footprint.
+    """
+    from perception.decode import box_iou, mask_iou
+    from perception.evaluation import _greedy_match
+    from perception.georef import mask_to_footprint
+    from perception.runtime import OcclusionSegmenter, PersonDetector
+    from tests.perception.simframes import (
+        held_out_frames,
+        perception_camera,
+        true_box_ground_error_m,
+    )
+
+    occ_path = args.occlusion or SHIPPED / "occlusion.onnx"
+    det_path = args.detector or SHIPPED / "detector.onnx"
+    seg = OcclusionSegmenter(occ_path, threads=1)
+    det = PersonDetector(det_path, threads=1)
+    person = det.class_names.index("person")
+    truth_err, det_err = [], []
+    iou_pred_truemask, iou_pred_enu, iou_truemask_enu = [], [], []
+    n_frames = 0
+    for sf in held_out_frames(args.georef_scenes, 8, seed=92_000):
+        n_frames += 1
+        cam = perception_camera(sf.truth.camera)
+        dets = det.predict(sf.frame)
+        boxes = np.array([d.box.as_tuple() for d in dets]).reshape(-1, 4)
+        for t in sf.truth.people:
+            if not 15.0 <= t.distance_m <= 25.0 or t.visible_fraction < 0.9:
+                continue
+            truth_err.append(true_box_ground_error_m(t, cam))
+            if len(boxes) and t.box_px is not None:
+                iou = box_iou(boxes, np.array([t.box_px]))[:, 0]
+                i = int(np.argmax(iou))
+                if (
+                    iou[i] >= 0.5
+                    and dets[i].ground_point_enu is not None
+                    and (int(np.argmax(dets[i].probs)) == person)
+                ):
+                    ge, gn = dets[i].ground_point_enu
+                    det_err.append(float(np.hypot(ge - t.position_enu[0], gn - t.position_enu[1])))
+        occ = seg.predict(sf.frame)
+        truths = [o for o in sf.truth.occlusions if o.pixels >= 40]
+        if not occ or not truths:
+            continue
+        pm = np.stack([o.mask for o in occ])
+        tm = np.stack([o.mask for o in truths])
+        match, _ = _greedy_match(mask_iou(pm, tm), 0.5)
+        for i, j in enumerate(match):
+            if j < 0 or occ[i].footprint_enu is None:
+                continue
+            try:
+                true_fp = mask_to_footprint(truths[j].mask, cam)
+            except Exception:  # a true mask above the horizon: nothing to compare
+                continue
+            enu = sf.world.occluder(truths[j].occluder_id).footprint
+            pred_fp = occ[i].footprint_enu
+            iou_pred_truemask.append(
+                pred_fp.intersection(true_fp).area / pred_fp.union(true_fp).area
+            )
+            iou_pred_enu.append(pred_fp.intersection(enu).area / pred_fp.union(enu).area)
+            iou_truemask_enu.append(true_fp.intersection(enu).area / true_fp.union(enu).area)
+    print(f"georeferencing on {n_frames} held-out aerial frames, exact pose; median [quartiles]")
+    print(
+        f"  people 15-25 m, >= 90 % visible, true box:      error m {_pct(truth_err)} "
+        f"(n {len(truth_err)}, max {max(truth_err, default=float('nan')):.3f})"
+    )
+    print(
+        f"  same people, matched detection (class person): error m {_pct(det_err)} "
+        f"(n {len(det_err)}, max {max(det_err, default=float('nan')):.3f})"
+    )
+    print(
+        f"  footprint IoU predicted mask vs true mask:      {_pct(iou_pred_truemask)} "
+        f"(n {len(iou_pred_truemask)})"
+    )
+    print(f"  footprint IoU predicted mask vs object's ENU footprint: {_pct(iou_pred_enu)}")
+    print(f"  footprint IoU true mask vs object's ENU footprint:      {_pct(iou_truemask_enu)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -203,7 +339,18 @@ def main() -> None:
         "--instances", type=int, default=8, help="decoded per model per frame (random weights)"
     )
     ap.add_argument("--spin", action="store_true", help="let onnxruntime threads busy-wait")
+    ap.add_argument(
+        "--sim-frames", type=int, default=16, help="held-out simulated frames to cycle (16)"
+    )
+    ap.add_argument(
+        "--synthetic-frame", action="store_true", help="one synthetic frame instead of sim ones"
+    )
+    ap.add_argument("--frame-dir", help=argparse.SUPPRESS)
     ap.add_argument("--training", action="store_true", help="measure training cost instead")
+    ap.add_argument(
+        "--georef", action="store_true", help="georeferencing error and footprint IoU instead"
+    )
+    ap.add_argument("--georef-scenes", type=int, default=12, help="held-out scenes (12)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--train-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--task", help=argparse.SUPPRESS)
@@ -221,6 +368,9 @@ def main() -> None:
     if args.training:
         training_table(args)
         return
+    if args.georef:
+        georef_table(args)
+        return
     with tempfile.TemporaryDirectory() as tmpdir:
         random = False
         occ, det = args.occlusion, args.detector
@@ -236,6 +386,11 @@ def main() -> None:
             )
         else:
             source = f"{occ} + {det}"
+        frame_dir = None
+        if not args.synthetic_frame:
+            frame_dir = Path(tmpdir) / "frames"
+            frame_dir.mkdir()
+            _write_sim_frames(frame_dir, args.sim_frames)
         rows = []
         for threads in (1, 2):
             cmd = (
@@ -258,13 +413,20 @@ def main() -> None:
                 ]
                 + (["--random"] if random else [])
                 + (["--spin"] if args.spin else [])
+                + (["--frame-dir", str(frame_dir)] if frame_dir else [])
             )
             out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
             rows.append(json.loads(out.strip().splitlines()[-1]))
     print(f"models: {source}")
+    what = (
+        "one synthetic frame"
+        if frame_dir is None
+        else f"{args.sim_frames} held-out simulated aerial frames in turn"
+    )
     print(
-        f"frame 320x240, {args.frames} frames after {args.warmup} warm-up, per frame = occlusion "
-        f"+ detection, onnxruntime thread spinning {'on' if args.spin else 'off'}"
+        f"frames 320x240 ({what}), {args.frames} frames after {args.warmup} warm-up, per "
+        f"frame = occlusion + detection, onnxruntime thread spinning "
+        f"{'on' if args.spin else 'off'}"
     )
     head = ("threads", "median ms", "p95 ms", "infer ms", "peak RSS MB", "vs 20 ms")
     print(" ".join(f"{h:>{w}}" for h, w in zip(head, (7, 10, 8, 9, 12, 9), strict=True)))

@@ -12,16 +12,23 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
+import numpy as np
 
 from mission.spec import Scenario
-from perception.georef import Camera
-from perception.types import CameraIntrinsics, CameraPose, Frame, View
+from perception.georef import Camera, box_to_ground_point
+from perception.types import CameraIntrinsics, CameraPose, Frame, PixelBox, View
 from sim.camera import Camera as SimCamera
 from sim.dataset import DatasetConfig, SceneJob, scene_frames, scene_world
-from sim.truth import FrameTruth
+from sim.truth import FrameTruth, TargetView
 from sim.world import World
 
-__all__ = ["HELD_OUT_SEED", "SimFrame", "held_out_frames", "perception_camera"]
+__all__ = [
+    "HELD_OUT_SEED",
+    "SimFrame",
+    "held_out_frames",
+    "perception_camera",
+    "true_box_ground_error_m",
+]
 
 #: Seeds of held-out scenes: far from the datasets ``make models`` generates (101–203).
 HELD_OUT_SEED = 90_000
@@ -91,3 +98,11 @@ def held_out_frames(
                 frame_id=sf.name,
             )
             yield SimFrame(frame=frame, truth=sf.truth, world=world)
+
+
+def true_box_ground_error_m(target: TargetView, cam: Camera) -> float:
+    """Distance from where a person or distractor stands to its true (unoccluded) box's
+    bottom centre cast onto the ground, metres."""
+    x0, y0, x1, y1 = target.full_box_px
+    e, n = box_to_ground_point(PixelBox(x0_px=x0, y0_px=y0, x1_px=x1, y1_px=y1), cam)
+    return float(np.hypot(e - target.position_enu[0], n - target.position_enu[1]))

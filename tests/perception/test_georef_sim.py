@@ -10,10 +10,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.georef import box_to_ground_point, mask_to_footprint
-from perception.types import PixelBox
+from perception.georef import mask_to_footprint
 from sim.camera import aerial_camera, ground_camera
-from tests.perception.simframes import held_out_frames, perception_camera
+from tests.perception.simframes import (
+    held_out_frames,
+    perception_camera,
+    true_box_ground_error_m,
+)
 
 
 @pytest.fixture(scope="module")
@@ -47,9 +50,7 @@ def test_people_about_20_m_away_are_placed_within_half_a_metre(frames) -> None:
         for t in sf.truth.people:
             if not 15.0 <= t.distance_m <= 25.0 or t.visible_fraction < 0.9:
                 continue
-            x0, y0, x1, y1 = t.full_box_px
-            e, n = box_to_ground_point(PixelBox(x0_px=x0, y0_px=y0, x1_px=x1, y1_px=y1), cam)
-            errors.append(float(np.hypot(e - t.position_enu[0], n - t.position_enu[1])))
+            errors.append(true_box_ground_error_m(t, cam))
     # The box's bottom is the person's nearest foot edge, a pixel spans ~0.1 m there.
     assert len(errors) >= 5
     assert max(errors) <= 0.5
