@@ -5,8 +5,8 @@ For every object in a (letterboxed, augmented) image:
 * its *centre*: for a mask, the pixel deepest inside it (maximum of the distance
   transform) — inside the object even for L-shapes and rings, and never on the border
   with a touching neighbour; for a box, the box centre;
-* a Gaussian bump on the stride-8 objectness map around the centre cell (σ ∝ the
-  object's size, CenterNet style), value 1 at the centre cell;
+* a Gaussian bump on the objectness map around the centre cell (σ ∝ the object's
+  size, CenterNet style, at least 4 input pixels), value 1 at the centre cell;
 * up to :data:`MAX_POSITIVES` *positive cells* near the centre — cells where this
   object's bump is highest among all objects, at least :data:`POSITIVE_MIN` and (for
   masks) whose centre pixel lies in the mask. Class, box and mask losses are taken at
@@ -25,7 +25,10 @@ __all__ = ["MAX_POSITIVES", "POSITIVE_MIN", "Targets", "build_targets", "centre_
 MAX_POSITIVES = 9
 POSITIVE_MIN = 0.5
 _SIGMA_FRACTION = 1.0 / 6.0  # σ = size / 6 (in cells): a 3σ bump spans half the object
-_SIGMA_MIN = 0.5
+# Smallest σ, in input pixels: half a cell at stride 8; at stride 4 a whole cell, so a
+# person 6 px wide still gets the 3×3 cells around its centre as positives (with 0.5
+# cells it got one, and the stride-4 detector learned its boxes from ~2 cells a frame).
+_SIGMA_MIN_PX = 4.0
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -113,8 +116,8 @@ def build_targets(
         centres[i] = (cy, cx)
         bw = max(float(boxes[i, 2] - boxes[i, 0]), 1.0) / stride
         bh = max(float(boxes[i, 3] - boxes[i, 1]), 1.0) / stride
-        sx = max(bw * _SIGMA_FRACTION, _SIGMA_MIN)
-        sy = max(bh * _SIGMA_FRACTION, _SIGMA_MIN)
+        sx = max(bw * _SIGMA_FRACTION, _SIGMA_MIN_PX / stride)
+        sy = max(bh * _SIGMA_FRACTION, _SIGMA_MIN_PX / stride)
         g = np.exp(-(((gx - cx) / sx) ** 2 + ((gy - cy) / sy) ** 2) / 2.0).astype(np.float32)
         g[cy, cx] = 1.0
         bumps.append(g)
