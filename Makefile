@@ -77,6 +77,8 @@ models-train: $(STAMP)
 
 # Export (checked against PyTorch), evaluate on the held-out test scenes, export the
 # calibration scores (false positives as label -1) and calibrate at the paper's levels.
+# Stage 1 thresholds objectness x max softmax (the eval's 'confidence' array); a minimum
+# support of 100 keeps the sparse top of the grid from stopping the scan at once.
 models-ship: $(STAMP)
 	@mkdir -p $(WEIGHTS)/eval $(WEIGHTS)/calibration
 	$(CG) export --model $(MODELS_DIR)/occlusion/best.pt --onnx $(WEIGHTS)/occlusion.onnx
@@ -87,6 +89,6 @@ models-ship: $(STAMP)
 	$(CG) eval --model $(WEIGHTS)/detector.onnx --data $(D)/det-test --split test --json > $(WEIGHTS)/eval/detector_test.json
 	$(CG) eval --model $(WEIGHTS)/occlusion.onnx --data $(D)/occ-calib --split test --export-scores $(MODELS_DIR)/allocation_scores.npz --json > $(WEIGHTS)/eval/occlusion_calib.json
 	$(CG) eval --model $(WEIGHTS)/detector.onnx --data $(D)/det-calib --split test --export-scores $(MODELS_DIR)/detection_scores.npz --json > $(WEIGHTS)/eval/detector_calib.json
-	$(CG) calibrate $(MODELS_DIR)/allocation_scores.npz --alpha 0.15 --delta 0.1 --epsilon 0.15 --class-names ground,either,both --out $(WEIGHTS)/calibration/allocation.json --report $(WEIGHTS)/calibration/allocation --test-fraction 0.3 --seed 0
-	$(CG) calibrate $(MODELS_DIR)/detection_scores.npz --alpha 0.2 --delta 0.1 --epsilon 0.2 --out $(WEIGHTS)/calibration/detection.json --report $(WEIGHTS)/calibration/detection --test-fraction 0.3 --seed 0
+	$(CG) calibrate $(MODELS_DIR)/allocation_scores.npz --alpha 0.15 --delta 0.1 --epsilon 0.15 --class-names ground,either,both --objectness confidence --min-support 100 --out $(WEIGHTS)/calibration/allocation.json --report $(WEIGHTS)/calibration/allocation --test-fraction 0.3 --seed 0
+	$(CG) calibrate $(MODELS_DIR)/detection_scores.npz --alpha 0.2 --delta 0.1 --epsilon 0.2 --objectness confidence --min-support 100 --out $(WEIGHTS)/calibration/detection.json --report $(WEIGHTS)/calibration/detection --test-fraction 0.3 --seed 0
 	$(PY) -m perception.weights.manifest --root $(WEIGHTS) --eval occlusion=$(WEIGHTS)/eval/occlusion_test.json --eval detector=$(WEIGHTS)/eval/detector_test.json --command "make models OCC_EPOCHS=$(OCC_EPOCHS) DET_EPOCHS=$(DET_EPOCHS) OCC_ARCH=$(OCC_ARCH) DET_ARCH=$(DET_ARCH) OCC_FLAGS=$(OCC_FLAGS) DET_FLAGS=$(DET_FLAGS) TRAIN_THREADS=$(TRAIN_THREADS)"

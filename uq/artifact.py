@@ -26,7 +26,7 @@ import numpy as np
 from coglance.errors import CalibrationError
 from uq.conformal import ConformalCalibration
 from uq.risk import RiskCalibration, RiskCurve
-from uq.two_stage import HASH_SCHEME, TwoStage
+from uq.two_stage import HASH_SCHEME, SCORE_MAX_PROB, SCORES, TwoStage
 
 __all__ = [
     "FORMAT",
@@ -110,6 +110,7 @@ def to_dict(model: TwoStage) -> dict[str, Any]:
             "n_retained": r.n_retained,
             "n_errors": r.n_errors,
             "n_abstained": r.n_abstained,
+            "score": model.score,
             "first_failure_lambda": r.first_failure_lambda,
             "curve": {
                 "grid": r.curve.grid.tolist(),
@@ -323,6 +324,7 @@ def from_dict(
             min_support=s1.integer("min_support", minimum=1),
             grid_kind=s1.string("grid_kind", ("fixed", "unique")),
         )
+        score = s1.string("score", SCORES) if "score" in s1.data else SCORE_MAX_PROB
     except ArtifactError:
         raise
     except CalibrationError as exc:
@@ -399,6 +401,7 @@ def from_dict(
             versions=dict(versions_raw),
             n_no_class=n_no_class,
             n_no_class_abstained=n_no_class_abstained,
+            score=score,
         )
     except ArtifactError:
         raise

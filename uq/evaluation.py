@@ -86,6 +86,7 @@ def evaluate(
     probs: npt.ArrayLike,
     labels: npt.ArrayLike,
     correct: npt.ArrayLike | None = None,
+    objectness: npt.ArrayLike | None = None,
 ) -> Evaluation:
     """Certify ``probs`` with ``model`` and score the outcome against ``labels``.
 
@@ -98,11 +99,14 @@ def evaluate(
         certified, left out of coverage).
     correct
         Stage-1 correctness flags, shape ``(m,)`` (default ``argmax == label``).
+    objectness
+        Shape ``(m,)``: needed when the model's stage 1 thresholds objectness × max
+        softmax (``model.score``).
     """
     p = check_probs(probs, n_classes=model.n_classes)
     m = p.shape[0]
     y = check_labels(labels, m, model.n_classes, allow_no_class=True)
-    batch = model.certify_batch(p)
+    batch = model.certify_batch(p, objectness)
     if correct is None:
         ok = batch.top == y
     else:

@@ -81,6 +81,10 @@ def markdown_report(
             "Correct means",
             "argmax = label" if model.correct_source == "argmax" else "the given flags",
         ),
+        (
+            "Stage-1 score",
+            "max softmax" if model.score == "max_prob" else "objectness × max softmax",
+        ),
         ("Samples with no true class (label −1, always errors)", str(model.n_no_class)),
         (
             "Threshold grid",

@@ -6,10 +6,14 @@ Two formats (documented in the README):
   (``n`` integers in ``0 .. K-1``, or ``-1`` = no true class, e.g. a false-positive
   mask; such rows cannot be flagged correct), optionally ``class_names`` (``K`` strings) and
   ``correct`` (``n`` booleans: stage-1 correctness when it is more than
-  ``argmax == label``, e.g. mask IoU ≥ 0.5 and label correct).
+  ``argmax == label``, e.g. mask IoU ≥ 0.5 and label correct). Other arrays are
+  ignored unless named as the ``objectness`` (``n`` floats in [0, 1], the detector's
+  score that the object is there at all; stage 1 then thresholds objectness × max
+  softmax).
 * ``.csv`` with a header row: probability columns ``p_<class>`` in class order
   (``p_0 … p_{K-1}``, or ``p_ground, p_either, p_both`` — the part after ``p_`` is the
-  class name), a ``label`` column and optionally a ``correct`` column (0/1).
+  class name), a ``label`` column and optionally ``correct`` (0/1) and an
+  ``objectness`` column (or the column named as the objectness), read only when asked.
 
 Errors name the file and the row (CSV: the line number; NPZ: the 0-based row).
 """
@@ -55,12 +59,15 @@ class Scores:
         ``K`` names (``"0" …`` when the file gave none).
     correct
         Stage-1 correctness flags, shape ``(n,)``, or ``None`` for ``argmax == label``.
+    objectness
+        The detector's objectness per row, shape ``(n,)`` in ``[0, 1]``, or ``None``.
     """
 
     probs: npt.NDArray[np.float64]
     labels: npt.NDArray[np.int64]
     class_names: tuple[str, ...]
     correct: npt.NDArray[np.bool_] | None = None
+    objectness: npt.NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         p = check_probs(self.probs)
@@ -72,6 +79,18 @@ class Scores:
             ok = check_correct(self.correct, p.shape[0])
             check_no_class_incorrect(y, ok)
             object.__setattr__(self, "correct", ok)
+        if self.objectness is not None:
+            obj = np.asarray(self.objectness, dtype=np.float64)
+            if obj.shape != (p.shape[0],):
+                raise CalibrationError(
+                    f"objectness has shape {obj.shape}; expected ({p.shape[0]},), one per row"
+                )
+            bad = np.flatnonzero(~np.isfinite(obj) | (obj < 0.0) | (obj > 1.0))
+            if bad.size:
+                raise CalibrationError(
+                    f"row {int(bad[0])}: objectness {float(obj[bad[0]])!r} must be in [0, 1]"
+                )
+            object.__setattr__(self, "objectness", obj)
 
     def __len__(self) -> int:
         return int(self.labels.size)
@@ -82,6 +101,7 @@ class Scores:
             labels=self.labels[rows],
             class_names=self.class_names,
             correct=None if self.correct is None else self.correct[rows],
+            objectness=None if self.objectness is None else self.objectness[rows],
         )
 
 
@@ -106,7 +126,7 @@ def _wrap(path: Path, exc: CalibrationError) -> ScoresFileError:
     return ScoresFileError(f"{path}: {exc}")
 
 
-def _load_npz(path: Path) -> Scores:
+def _load_npz(path: Path, objectness: str | None) -> Scores:
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -118,6 +138,10 @@ def _load_npz(path: Path) -> Scores:
                 f"{path}: missing array {key!r} (has {sorted(arrays)}); an .npz needs 'probs' "
                 "(n x K) and 'labels' (n), optionally 'class_names' and 'correct'"
             )
+    if objectness is not None and objectness not in arrays:
+        raise ScoresFileError(
+            f"{path}: no array {objectness!r} to read the objectness from (has {sorted(arrays)})"
+        )
     names = arrays.get("class_names")
     try:
         return Scores(
@@ -125,12 +149,13 @@ def _load_npz(path: Path) -> Scores:
             labels=arrays["labels"],
             class_names=None if names is None else tuple(str(s) for s in names.tolist()),  # type: ignore[arg-type]
             correct=arrays.get("correct"),
+            objectness=None if objectness is None else arrays[objectness],
         )
     except CalibrationError as exc:
         raise _wrap(path, exc) from exc
 
 
-def _load_csv(path: Path) -> Scores:
+def _load_csv(path: Path, objectness: str | None) -> Scores:
     try:
         with path.open(newline="") as f:
             rows = list(csv.reader(f))
@@ -145,14 +170,19 @@ def _load_csv(path: Path) -> Scores:
             f"{path}: header {header} needs at least two p_<class> columns and a 'label' "
             "column (optionally 'correct')"
         )
-    unknown = [h for h in header if not h.startswith("p_") and h not in ("label", "correct")]
+    known = ("label", "correct", "objectness") + (() if objectness is None else (objectness,))
+    unknown = [h for h in header if not h.startswith("p_") and h not in known]
     if unknown:
         raise ScoresFileError(
-            f"{path}: unknown columns {unknown}; allowed: p_<class>, label, correct"
+            f"{path}: unknown columns {unknown}; allowed: p_<class>, label, correct, "
+            "objectness (read only when asked for)"
         )
+    if objectness is not None and objectness not in header:
+        raise ScoresFileError(f"{path}: no column {objectness!r} to read the objectness from")
     names = [header[i][2:] for i in prob_cols]
     i_label = header.index("label")
     i_correct = header.index("correct") if "correct" in header else None
+    i_obj = None if objectness is None else header.index(objectness)
     body = [(no, r) for no, r in enumerate(rows[1:], start=2) if any(c.strip() for c in r)]
     if not body:
         raise ScoresFileError(f"{path}: no data rows after the header")
@@ -160,6 +190,7 @@ def _load_csv(path: Path) -> Scores:
     probs = np.empty((len(body), len(prob_cols)))
     labels = np.empty(len(body), dtype=np.int64)
     correct = None if i_correct is None else np.empty(len(body), dtype=bool)
+    obj_values = None if i_obj is None else np.empty(len(body))
     for r, (line_no, cells) in enumerate(body):
         if len(cells) != len(header):
             raise ScoresFileError(
@@ -184,6 +215,14 @@ def _load_csv(path: Path) -> Scores:
                     "true/false"
                 )
             correct[r] = v in ("1", "true")
+        if obj_values is not None:
+            assert i_obj is not None
+            try:
+                obj_values[r] = float(cells[i_obj])
+            except ValueError as exc:
+                raise ScoresFileError(
+                    f"{path}: line {line_no}: objectness {cells[i_obj]!r} is not a number"
+                ) from exc
 
     def line(r: int) -> str:
         return f"line {lines[r]}"
@@ -193,21 +232,36 @@ def _load_csv(path: Path) -> Scores:
         check_labels(labels, len(body), len(names), row_name=line, allow_no_class=True)
         if correct is not None:
             check_no_class_incorrect(labels, correct, row_name=line)
-        return Scores(probs=probs, labels=labels, class_names=tuple(names), correct=correct)
+        return Scores(
+            probs=probs,
+            labels=labels,
+            class_names=tuple(names),
+            correct=correct,
+            objectness=obj_values,
+        )
     except CalibrationError as exc:
         raise _wrap(path, exc) from exc
 
 
-def load_scores(path: str | Path, *, class_names: Sequence[str] | None = None) -> Scores:
-    """Read an ``.npz`` or ``.csv`` score file; ``class_names`` overrides the file's."""
+def load_scores(
+    path: str | Path,
+    *,
+    class_names: Sequence[str] | None = None,
+    objectness: str | None = None,
+) -> Scores:
+    """Read an ``.npz`` or ``.csv`` score file; ``class_names`` overrides the file's.
+
+    ``objectness`` names the array (``.npz``) or column (``.csv``) that holds each row's
+    objectness; without it none is read.
+    """
     p = Path(path)
     if not p.is_file():
         raise ScoresFileError(f"{p}: no such file")
     suffix = p.suffix.lower()
     if suffix == ".npz":
-        scores = _load_npz(p)
+        scores = _load_npz(p, objectness)
     elif suffix == ".csv":
-        scores = _load_csv(p)
+        scores = _load_csv(p, objectness)
     else:
         raise ScoresFileError(f"{p}: unknown score format {suffix!r}; use .npz or .csv")
     if class_names is None:
@@ -218,6 +272,7 @@ def load_scores(path: str | Path, *, class_names: Sequence[str] | None = None) -
             labels=scores.labels,
             class_names=tuple(class_names),
             correct=scores.correct,
+            objectness=scores.objectness,
         )
     except CalibrationError as exc:
         raise _wrap(p, exc) from exc
@@ -230,6 +285,7 @@ def save_scores(
     *,
     class_names: Sequence[str] | None = None,
     correct: npt.ArrayLike | None = None,
+    objectness: npt.ArrayLike | None = None,
 ) -> Path:
     """Write a score file (``.npz`` or ``.csv`` by suffix) that :func:`load_scores` reads."""
     p = Path(path)
@@ -238,6 +294,7 @@ def save_scores(
         labels=np.asarray(labels),
         class_names=class_names,  # type: ignore[arg-type]
         correct=None if correct is None else np.asarray(correct),
+        objectness=None if objectness is None else np.asarray(objectness, dtype=np.float64),
     )
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -249,6 +306,8 @@ def save_scores(
             }
             if s.correct is not None:
                 arrays["correct"] = s.correct
+            if s.objectness is not None:
+                arrays["objectness"] = s.objectness
             np.savez(p, **arrays)  # type: ignore[arg-type]
         elif p.suffix.lower() == ".csv":
             with p.open("w", newline="") as f:
@@ -257,11 +316,14 @@ def save_scores(
                     [f"p_{c}" for c in s.class_names]
                     + ["label"]
                     + ([] if s.correct is None else ["correct"])
+                    + ([] if s.objectness is None else ["objectness"])
                 )
                 for i in range(len(s)):
                     row = [repr(float(x)) for x in s.probs[i]] + [str(int(s.labels[i]))]
                     if s.correct is not None:
                         row.append("1" if s.correct[i] else "0")
+                    if s.objectness is not None:
+                        row.append(repr(float(s.objectness[i])))
                     w.writerow(row)
         else:
             raise ScoresFileError(f"{p}: unknown score format {p.suffix!r}; use .npz or .csv")

@@ -43,6 +43,9 @@ from uq.risk import DEFAULT_MIN_SUPPORT, GridSpec, RiskCalibration, calibrate_ri
 
 __all__ = [
     "HASH_SCHEME",
+    "SCORES",
+    "SCORE_MAX_PROB",
+    "SCORE_OBJECTNESS_X_MAX_PROB",
     "Abstained",
     "Certification",
     "CertificationBatch",
@@ -51,10 +54,16 @@ __all__ = [
     "calibrate",
     "data_sha256",
     "library_versions",
+    "stage1_scores",
 ]
 
 #: How :func:`data_sha256` serialises the calibration data (recorded in artifacts).
 HASH_SCHEME = "sha256(probs float64-le C-order | labels int64-le | correct uint8)"
+
+#: What stage 1 can threshold (see :attr:`TwoStage.score`).
+SCORE_MAX_PROB = "max_prob"
+SCORE_OBJECTNESS_X_MAX_PROB = "objectness_x_max_prob"
+SCORES = (SCORE_MAX_PROB, SCORE_OBJECTNESS_X_MAX_PROB)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -199,6 +208,11 @@ class TwoStage:
     n_no_class_abstained
         Of those, the ones below ``λ̂``: abstained, but left out of stage 2, so
         ``conformal.n + n_no_class_abstained == risk.n_abstained``.
+    score
+        What stage 1 thresholds: ``"max_prob"`` (the top softmax probability) or
+        ``"objectness_x_max_prob"`` (the detector's objectness score times the top
+        softmax probability, like a YOLO confidence; then :meth:`certify_batch` needs
+        the ``objectness`` of every row).
     """
 
     class_names: tuple[str, ...]
@@ -210,6 +224,7 @@ class TwoStage:
     versions: Mapping[str, str] = field(default_factory=dict)
     n_no_class: int = 0
     n_no_class_abstained: int = 0
+    score: str = SCORE_MAX_PROB
 
     def __post_init__(self) -> None:
         names = check_class_names(self.class_names, len(self.class_names))
@@ -236,6 +251,8 @@ class TwoStage:
                 f"{self.n_no_class - self.n_no_class_abstained} retained samples have no true "
                 f"class, more than the {self.risk.n_errors} stage-1 errors among the retained"
             )
+        if self.score not in SCORES:
+            raise CalibrationError(f"score must be one of {SCORES}, got {self.score!r}")
         if self.correct_source not in ("argmax", "given"):
             raise CalibrationError(
                 f"correct_source must be 'argmax' or 'given', got {self.correct_source!r}"
@@ -261,43 +278,55 @@ class TwoStage:
     def lambda_hat(self) -> float | None:
         return self.risk.lambda_hat
 
-    def certify_batch(self, probs: npt.ArrayLike) -> CertificationBatch:
+    def certify_batch(
+        self, probs: npt.ArrayLike, objectness: npt.ArrayLike | None = None
+    ) -> CertificationBatch:
         """Certify ``m`` softmax vectors at once.
 
         Parameters
         ----------
         probs
             Shape ``(m, K)`` (or ``(K,)`` for one sample), rows summing to 1.
+        objectness
+            Shape ``(m,)``, in ``[0, 1]``: required when :attr:`score` is
+            ``"objectness_x_max_prob"``, refused otherwise.
         """
         p = check_probs(
             np.atleast_2d(np.asarray(probs, dtype=np.float64)), n_classes=self.n_classes
         )
         top = np.argmax(p, axis=1).astype(np.int64)
-        conf = p[np.arange(p.shape[0]), top]
+        conf = stage1_scores(p, objectness, self.score)
         certified = self.risk.retains(conf)
         sets = (1.0 - p) <= self.conformal.thresholds[None, :]
         sets[certified] = False
         sets[np.flatnonzero(certified), top[certified]] = True
         return CertificationBatch(certified=certified, top=top, confidence=conf, sets=sets)
 
-    def certify_one(self, probs: npt.ArrayLike) -> Certification:
-        """Certify one softmax vector, shape ``(K,)``."""
+    def certify_one(self, probs: npt.ArrayLike, objectness: float | None = None) -> Certification:
+        """Certify one softmax vector, shape ``(K,)`` (``objectness``: see certify_batch)."""
         p = np.asarray(probs, dtype=np.float64)
         if p.ndim != 1:
             raise CalibrationError(f"certify_one takes one (K,) vector, got shape {p.shape}")
-        return self._outcomes(self.certify_batch(p[None, :]))[0]
+        obj = None if objectness is None else [objectness]
+        return self._outcomes(self.certify_batch(p[None, :], obj))[0]
 
-    def certify_many(self, probs: npt.ArrayLike) -> list[Certification]:
+    def certify_many(
+        self, probs: npt.ArrayLike, objectness: npt.ArrayLike | None = None
+    ) -> list[Certification]:
         """Certify a batch, shape ``(m, K)``; one outcome per row."""
         p = np.asarray(probs, dtype=np.float64)
         if p.ndim != 2:
             raise CalibrationError(f"certify_many takes an (m, K) array, got shape {p.shape}")
-        return self._outcomes(self.certify_batch(p))
+        return self._outcomes(self.certify_batch(p, objectness))
 
-    def certify(self, probs: npt.ArrayLike) -> Certification | list[Certification]:
+    def certify(
+        self, probs: npt.ArrayLike, objectness: npt.ArrayLike | None = None
+    ) -> Certification | list[Certification]:
         """One outcome for a ``(K,)`` vector, a list of them for an ``(m, K)`` batch."""
         p = np.asarray(probs, dtype=np.float64)
-        return self.certify_one(p) if p.ndim == 1 else self.certify_many(p)
+        if p.ndim == 1:
+            return self.certify_one(p, None if objectness is None else float(objectness))  # type: ignore[arg-type]
+        return self.certify_many(p, objectness)
 
     def _outcomes(self, batch: CertificationBatch) -> list[Certification]:
         names = self.class_names
@@ -337,6 +366,36 @@ class TwoStage:
         return out
 
 
+def stage1_scores(
+    probs: npt.NDArray[np.float64], objectness: npt.ArrayLike | None, score: str
+) -> npt.NDArray[np.float64]:
+    """What stage 1 thresholds for each row of validated ``probs`` (see TwoStage.score)."""
+    top = probs.max(axis=1)
+    if score == SCORE_MAX_PROB:
+        if objectness is not None:
+            raise CalibrationError(
+                "objectness given, but this calibration thresholds the max softmax alone "
+                "(score 'max_prob'); pass no objectness"
+            )
+        return top
+    if objectness is None:
+        raise CalibrationError(
+            "this calibration thresholds objectness × max softmax (score "
+            "'objectness_x_max_prob'); pass the objectness of every row"
+        )
+    obj = np.asarray(objectness, dtype=np.float64).reshape(-1)
+    if obj.shape != top.shape:
+        raise CalibrationError(
+            f"objectness has {obj.size} values for {top.size} rows; give one per row"
+        )
+    bad = np.flatnonzero(~np.isfinite(obj) | (obj < 0.0) | (obj > 1.0))
+    if bad.size:
+        raise CalibrationError(
+            f"objectness row {int(bad[0])} is {float(obj[bad[0]])!r}; it must be in [0, 1]"
+        )
+    return obj * top
+
+
 def calibrate(
     probs: npt.ArrayLike,
     labels: npt.ArrayLike,
@@ -349,6 +408,7 @@ def calibrate(
     grid: GridSpec = None,
     min_support: int = DEFAULT_MIN_SUPPORT,
     class_conditional: bool = False,
+    objectness: npt.ArrayLike | None = None,
     now: datetime | None = None,
 ) -> TwoStage:
     """Calibrate both stages on one calibration set.
@@ -374,6 +434,11 @@ def calibrate(
         Stage-1 threshold grid and minimum support (:func:`uq.risk.calibrate_risk`).
     class_conditional
         Calibrate stage 2 per class (Mondrian).
+    objectness
+        Shape ``(n,)``, in ``[0, 1]``: the detector's score that the object is there
+        at all. Given, stage 1 thresholds ``objectness × max softmax`` (the artifact's
+        ``score`` is then ``"objectness_x_max_prob"`` and certifying needs it too);
+        default: the max softmax alone.
     now
         Creation time to record (default: the current UTC time).
 
@@ -393,7 +458,8 @@ def calibrate(
     else:
         ok = check_correct(correct, n)
         check_no_class_incorrect(y, ok)
-    conf = p[np.arange(n), top]
+    score = SCORE_MAX_PROB if objectness is None else SCORE_OBJECTNESS_X_MAX_PROB
+    conf = stage1_scores(p, objectness, score)
     risk = calibrate_risk(conf, ok, alpha=alpha, delta=delta, grid=grid, min_support=min_support)
     below = ~risk.retains(conf)
     real = y != NO_CLASS
@@ -417,4 +483,5 @@ def calibrate(
         versions=library_versions(),
         n_no_class=int((~real).sum()),
         n_no_class_abstained=int((below & ~real).sum()),
+        score=score,
     )

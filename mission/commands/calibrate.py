@@ -82,6 +82,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="calibrate one conformal quantile per class (Mondrian)",
     )
     p.add_argument(
+        "--objectness",
+        default=None,
+        metavar="ARRAY",
+        help="threshold objectness × max softmax in stage 1, the objectness read from this "
+        "array (.npz) or column (.csv), e.g. 'confidence' from coglance eval "
+        "--export-scores; default: the max softmax alone",
+    )
+    p.add_argument(
         "--class-names",
         default=None,
         metavar="A,B,…",
@@ -172,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     names = None
     if args.class_names is not None:
         names = [x.strip() for x in args.class_names.split(",")]
-    scores = load_scores(args.scores, class_names=names)
+    scores = load_scores(args.scores, class_names=names, objectness=args.objectness)
     cal, test = split_scores(scores, args.test_fraction, seed=args.seed)
     min_support = DEFAULT_MIN_SUPPORT if args.min_support is None else args.min_support
     grid: Any = None
@@ -197,9 +205,12 @@ def run(args: argparse.Namespace) -> int:
         grid=grid,
         min_support=min_support,
         class_conditional=args.class_conditional,
+        objectness=cal.objectness,
     )
     artifact = save(model, args.out)
-    evaluation = None if test is None else evaluate(model, test.probs, test.labels, test.correct)
+    evaluation = None
+    if test is not None:
+        evaluation = evaluate(model, test.probs, test.labels, test.correct, test.objectness)
     report = None
     if args.report is not None:
         from uq.report import write_report

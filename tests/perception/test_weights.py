@@ -118,10 +118,14 @@ def test_calibrations_load_for_the_shipped_models_and_certify(seg, det, aerial) 
     person = load(paths.detection_calibration, class_names=det.class_names)
     assert (alloc.alpha, alloc.delta, alloc.epsilon) == (0.15, 0.1, 0.15)
     assert (person.alpha, person.delta, person.epsilon) == (0.2, 0.1, 0.2)
-    probs = np.array([p.probs for sf in aerial for p in seg.predict(sf.frame)])
-    outcomes = alloc.certify(probs)
+    # stage 1 thresholds the model's objectness × max softmax, as calibrated
+    assert alloc.score == person.score == "objectness_x_max_prob"
+    preds = [p for sf in aerial for p in seg.predict(sf.frame)]
+    probs = np.array([p.probs for p in preds])
+    outcomes = alloc.certify(probs, np.array([p.confidence for p in preds]))
     assert len(outcomes) == len(probs) > 0
     assert all(isinstance(o, Certified | Abstained) for o in outcomes)
+    assert any(isinstance(o, Certified) for o in outcomes)
     assert paths.allocation_report.is_file() and paths.detection_report.is_file()
 
 
