@@ -7,6 +7,11 @@ samples with ``P̂ < λ̂``. At run time a softmax vector with ``max ≥ λ̂`` 
 calibration); anything else becomes an :class:`Abstained` with its conformal set
 (containing the truth with probability ≥ 1 - ε).
 
+Samples may carry the label ``-1`` (:data:`uq.inputs.NO_CLASS`, "no true class"): a
+prediction of something that is not there, such as a false-positive mask. It is an
+error in stage 1 (never correct) and is left out of stage 2, whose sets are about the
+class of real objects; :attr:`TwoStage.n_no_class_abstained` counts those left out.
+
 Caveat, as in the paper: stage 2's coverage holds for a fixed ``λ``; here ``λ̂`` is
 chosen on the same samples, so its guarantee is approximate (tested empirically in
 ``tests/uq/test_validity.py``).
@@ -25,11 +30,22 @@ import numpy.typing as npt
 
 from coglance.errors import CalibrationError
 from uq.conformal import ConformalCalibration, calibrate_conformal
-from uq.inputs import check_class_names, check_correct, check_labels, check_level, check_probs
+from uq.inputs import (
+    NO_CLASS,
+    check_class_names,
+    check_correct,
+    check_labels,
+    check_level,
+    check_no_class_incorrect,
+    check_probs,
+)
 from uq.risk import DEFAULT_MIN_SUPPORT, GridSpec, RiskCalibration, calibrate_risk
 
 __all__ = [
     "HASH_SCHEME",
+    "SCORES",
+    "SCORE_MAX_PROB",
+    "SCORE_OBJECTNESS_X_MAX_PROB",
     "Abstained",
     "Certification",
     "CertificationBatch",
@@ -38,10 +54,16 @@ __all__ = [
     "calibrate",
     "data_sha256",
     "library_versions",
+    "stage1_scores",
 ]
 
 #: How :func:`data_sha256` serialises the calibration data (recorded in artifacts).
 HASH_SCHEME = "sha256(probs float64-le C-order | labels int64-le | correct uint8)"
+
+#: What stage 1 can threshold (see :attr:`TwoStage.score`).
+SCORE_MAX_PROB = "max_prob"
+SCORE_OBJECTNESS_X_MAX_PROB = "objectness_x_max_prob"
+SCORES = (SCORE_MAX_PROB, SCORE_OBJECTNESS_X_MAX_PROB)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -181,6 +203,16 @@ class TwoStage:
         When it was calibrated (timezone-aware, UTC).
     versions
         Library versions that produced it.
+    n_no_class
+        Calibration samples labelled ``-1`` (no true class), all of them errors in stage 1.
+    n_no_class_abstained
+        Of those, the ones below ``λ̂``: abstained, but left out of stage 2, so
+        ``conformal.n + n_no_class_abstained == risk.n_abstained``.
+    score
+        What stage 1 thresholds: ``"max_prob"`` (the top softmax probability) or
+        ``"objectness_x_max_prob"`` (the detector's objectness score times the top
+        softmax probability, like a YOLO confidence; then :meth:`certify_batch` needs
+        the ``objectness`` of every row).
     """
 
     class_names: tuple[str, ...]
@@ -190,6 +222,9 @@ class TwoStage:
     correct_source: str
     created_utc: datetime
     versions: Mapping[str, str] = field(default_factory=dict)
+    n_no_class: int = 0
+    n_no_class_abstained: int = 0
+    score: str = SCORE_MAX_PROB
 
     def __post_init__(self) -> None:
         names = check_class_names(self.class_names, len(self.class_names))
@@ -198,11 +233,26 @@ class TwoStage:
             raise CalibrationError(
                 f"stage 2 has {self.conformal.n_classes} classes but class_names has {len(names)}"
             )
-        if self.conformal.n != self.risk.n_abstained:
+        if not 0 <= self.n_no_class_abstained <= self.n_no_class <= self.risk.n_calibration:
             raise CalibrationError(
-                f"stage 2 was calibrated on {self.conformal.n} samples but stage 1 abstains on "
-                f"{self.risk.n_abstained}; both must come from the same calibration set"
+                f"n_no_class_abstained={self.n_no_class_abstained} and n_no_class="
+                f"{self.n_no_class} must satisfy 0 <= abstained <= n_no_class <= "
+                f"{self.risk.n_calibration} (the calibration samples)"
             )
+        if self.conformal.n + self.n_no_class_abstained != self.risk.n_abstained:
+            raise CalibrationError(
+                f"stage 2 was calibrated on {self.conformal.n} samples (plus "
+                f"{self.n_no_class_abstained} without a true class left out) but stage 1 "
+                f"abstains on {self.risk.n_abstained}; both must come from the same "
+                "calibration set"
+            )
+        if self.n_no_class - self.n_no_class_abstained > self.risk.n_errors:
+            raise CalibrationError(
+                f"{self.n_no_class - self.n_no_class_abstained} retained samples have no true "
+                f"class, more than the {self.risk.n_errors} stage-1 errors among the retained"
+            )
+        if self.score not in SCORES:
+            raise CalibrationError(f"score must be one of {SCORES}, got {self.score!r}")
         if self.correct_source not in ("argmax", "given"):
             raise CalibrationError(
                 f"correct_source must be 'argmax' or 'given', got {self.correct_source!r}"
@@ -228,43 +278,55 @@ class TwoStage:
     def lambda_hat(self) -> float | None:
         return self.risk.lambda_hat
 
-    def certify_batch(self, probs: npt.ArrayLike) -> CertificationBatch:
+    def certify_batch(
+        self, probs: npt.ArrayLike, objectness: npt.ArrayLike | None = None
+    ) -> CertificationBatch:
         """Certify ``m`` softmax vectors at once.
 
         Parameters
         ----------
         probs
             Shape ``(m, K)`` (or ``(K,)`` for one sample), rows summing to 1.
+        objectness
+            Shape ``(m,)``, in ``[0, 1]``: required when :attr:`score` is
+            ``"objectness_x_max_prob"``, refused otherwise.
         """
         p = check_probs(
             np.atleast_2d(np.asarray(probs, dtype=np.float64)), n_classes=self.n_classes
         )
         top = np.argmax(p, axis=1).astype(np.int64)
-        conf = p[np.arange(p.shape[0]), top]
+        conf = stage1_scores(p, objectness, self.score)
         certified = self.risk.retains(conf)
         sets = (1.0 - p) <= self.conformal.thresholds[None, :]
         sets[certified] = False
         sets[np.flatnonzero(certified), top[certified]] = True
         return CertificationBatch(certified=certified, top=top, confidence=conf, sets=sets)
 
-    def certify_one(self, probs: npt.ArrayLike) -> Certification:
-        """Certify one softmax vector, shape ``(K,)``."""
+    def certify_one(self, probs: npt.ArrayLike, objectness: float | None = None) -> Certification:
+        """Certify one softmax vector, shape ``(K,)`` (``objectness``: see certify_batch)."""
         p = np.asarray(probs, dtype=np.float64)
         if p.ndim != 1:
             raise CalibrationError(f"certify_one takes one (K,) vector, got shape {p.shape}")
-        return self._outcomes(self.certify_batch(p[None, :]))[0]
+        obj = None if objectness is None else [objectness]
+        return self._outcomes(self.certify_batch(p[None, :], obj))[0]
 
-    def certify_many(self, probs: npt.ArrayLike) -> list[Certification]:
+    def certify_many(
+        self, probs: npt.ArrayLike, objectness: npt.ArrayLike | None = None
+    ) -> list[Certification]:
         """Certify a batch, shape ``(m, K)``; one outcome per row."""
         p = np.asarray(probs, dtype=np.float64)
         if p.ndim != 2:
             raise CalibrationError(f"certify_many takes an (m, K) array, got shape {p.shape}")
-        return self._outcomes(self.certify_batch(p))
+        return self._outcomes(self.certify_batch(p, objectness))
 
-    def certify(self, probs: npt.ArrayLike) -> Certification | list[Certification]:
+    def certify(
+        self, probs: npt.ArrayLike, objectness: npt.ArrayLike | None = None
+    ) -> Certification | list[Certification]:
         """One outcome for a ``(K,)`` vector, a list of them for an ``(m, K)`` batch."""
         p = np.asarray(probs, dtype=np.float64)
-        return self.certify_one(p) if p.ndim == 1 else self.certify_many(p)
+        if p.ndim == 1:
+            return self.certify_one(p, None if objectness is None else float(objectness))  # type: ignore[arg-type]
+        return self.certify_many(p, objectness)
 
     def _outcomes(self, batch: CertificationBatch) -> list[Certification]:
         names = self.class_names
@@ -304,6 +366,36 @@ class TwoStage:
         return out
 
 
+def stage1_scores(
+    probs: npt.NDArray[np.float64], objectness: npt.ArrayLike | None, score: str
+) -> npt.NDArray[np.float64]:
+    """What stage 1 thresholds for each row of validated ``probs`` (see TwoStage.score)."""
+    top = probs.max(axis=1)
+    if score == SCORE_MAX_PROB:
+        if objectness is not None:
+            raise CalibrationError(
+                "objectness given, but this calibration thresholds the max softmax alone "
+                "(score 'max_prob'); pass no objectness"
+            )
+        return top
+    if objectness is None:
+        raise CalibrationError(
+            "this calibration thresholds objectness × max softmax (score "
+            "'objectness_x_max_prob'); pass the objectness of every row"
+        )
+    obj = np.asarray(objectness, dtype=np.float64).reshape(-1)
+    if obj.shape != top.shape:
+        raise CalibrationError(
+            f"objectness has {obj.size} values for {top.size} rows; give one per row"
+        )
+    bad = np.flatnonzero(~np.isfinite(obj) | (obj < 0.0) | (obj > 1.0))
+    if bad.size:
+        raise CalibrationError(
+            f"objectness row {int(bad[0])} is {float(obj[bad[0]])!r}; it must be in [0, 1]"
+        )
+    return obj * top
+
+
 def calibrate(
     probs: npt.ArrayLike,
     labels: npt.ArrayLike,
@@ -316,6 +408,7 @@ def calibrate(
     grid: GridSpec = None,
     min_support: int = DEFAULT_MIN_SUPPORT,
     class_conditional: bool = False,
+    objectness: npt.ArrayLike | None = None,
     now: datetime | None = None,
 ) -> TwoStage:
     """Calibrate both stages on one calibration set.
@@ -325,10 +418,12 @@ def calibrate(
     probs
         Softmax outputs, shape ``(n, K)``, rows summing to 1.
     labels
-        True class indices, shape ``(n,)``, in ``0 .. K-1``.
+        True class indices, shape ``(n,)``, in ``0 .. K-1``, or ``-1`` for a sample with
+        no true class (a false positive: an error in stage 1, left out of stage 2).
     correct
         Stage-1 correctness flags, shape ``(n,)``; default ``argmax(probs) == labels``.
-        For occlusions pass ``(mask IoU ≥ 0.5) & (label correct)``.
+        For occlusions pass ``(mask IoU ≥ 0.5) & (label correct)``. Rows labelled
+        ``-1`` must be ``False``.
     alpha, delta
         Stage-1 risk tolerance and failure probability, in (0, 1).
     epsilon
@@ -339,6 +434,11 @@ def calibrate(
         Stage-1 threshold grid and minimum support (:func:`uq.risk.calibrate_risk`).
     class_conditional
         Calibrate stage 2 per class (Mondrian).
+    objectness
+        Shape ``(n,)``, in ``[0, 1]``: the detector's score that the object is there
+        at all. Given, stage 1 thresholds ``objectness × max softmax`` (the artifact's
+        ``score`` is then ``"objectness_x_max_prob"`` and certifying needs it too);
+        default: the max softmax alone.
     now
         Creation time to record (default: the current UTC time).
 
@@ -349,16 +449,26 @@ def calibrate(
     p = check_probs(probs)
     n, k = p.shape
     names = check_class_names(class_names, k)
-    y = check_labels(labels, n, k)
+    y = check_labels(labels, n, k, allow_no_class=True)
     check_level(alpha, "alpha")
     eps = check_level(alpha if epsilon is None else epsilon, "epsilon")
     top = np.argmax(p, axis=1)
-    ok = (top == y) if correct is None else check_correct(correct, n)
-    conf = p[np.arange(n), top]
+    if correct is None:
+        ok = top == y  # never true for -1
+    else:
+        ok = check_correct(correct, n)
+        check_no_class_incorrect(y, ok)
+    score = SCORE_MAX_PROB if objectness is None else SCORE_OBJECTNESS_X_MAX_PROB
+    conf = stage1_scores(p, objectness, score)
     risk = calibrate_risk(conf, ok, alpha=alpha, delta=delta, grid=grid, min_support=min_support)
     below = ~risk.retains(conf)
+    real = y != NO_CLASS
     conformal = calibrate_conformal(
-        p[below], y[below], epsilon=eps, class_conditional=class_conditional, n_classes=k
+        p[below & real],
+        y[below & real],
+        epsilon=eps,
+        class_conditional=class_conditional,
+        n_classes=k,
     )
     stamp = datetime.now(UTC) if now is None else now
     if stamp.tzinfo is None:
@@ -371,4 +481,7 @@ def calibrate(
         correct_source="argmax" if correct is None else "given",
         created_utc=stamp.astimezone(UTC),
         versions=library_versions(),
+        n_no_class=int((~real).sum()),
+        n_no_class_abstained=int((below & ~real).sum()),
+        score=score,
     )

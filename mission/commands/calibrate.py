@@ -82,6 +82,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="calibrate one conformal quantile per class (Mondrian)",
     )
     p.add_argument(
+        "--objectness",
+        default=None,
+        metavar="ARRAY",
+        help="threshold objectness × max softmax in stage 1, the objectness read from this "
+        "array (.npz) or column (.csv), e.g. 'confidence' from coglance eval "
+        "--export-scores; default: the max softmax alone",
+    )
+    p.add_argument(
         "--class-names",
         default=None,
         metavar="A,B,…",
@@ -101,6 +109,7 @@ def _summary(model: Any, evaluation: Any, artifact: Path, report: Path | None) -
         "report": None if report is None else str(report),
         "class_names": d["class_names"],
         "n_calibration": d["data"]["n"],
+        "n_no_class": d["data"]["n_no_class"],
         "stage1": s1,
         "stage2": d["stage2"],
         "explanation": model.risk.explain(),
@@ -115,6 +124,8 @@ def _summary(model: Any, evaluation: Any, artifact: Path, report: Path | None) -
             "certified_accuracy": e.certified_accuracy,
             "certified_error": e.certified_error,
             "coverage": e.coverage,
+            "n_no_class": e.n_no_class,
+            "n_no_class_certified": e.n_no_class_certified,
             "mean_set_size": e.mean_set_size,
             "per_class": [
                 {
@@ -139,7 +150,9 @@ def _text(s: dict[str, Any]) -> str:
     n = s["n_calibration"]
     q = "+inf (full sets)" if s2["q_hat"] is None else f"{s2['q_hat']:.4f}"
     lines = [
-        f"calibrated {len(s['class_names'])} classes on {n} samples -> {s['artifact']}",
+        f"calibrated {len(s['class_names'])} classes on {n} samples"
+        + (f" ({s['n_no_class']} with no true class)" if s["n_no_class"] else "")
+        + f" -> {s['artifact']}",
         f"  stage 1   alpha={s1['alpha']:g} delta={s1['delta']:g}: {s['explanation']}",
         f"  stage 2   epsilon={s2['epsilon']:g} on {s2['n']} abstained samples: k={s2['rank_k']}, "
         f"q_hat={q}" + (" (per class)" if s2["class_conditional"] else ""),
@@ -167,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     names = None
     if args.class_names is not None:
         names = [x.strip() for x in args.class_names.split(",")]
-    scores = load_scores(args.scores, class_names=names)
+    scores = load_scores(args.scores, class_names=names, objectness=args.objectness)
     cal, test = split_scores(scores, args.test_fraction, seed=args.seed)
     min_support = DEFAULT_MIN_SUPPORT if args.min_support is None else args.min_support
     grid: Any = None
@@ -192,9 +205,12 @@ def run(args: argparse.Namespace) -> int:
         grid=grid,
         min_support=min_support,
         class_conditional=args.class_conditional,
+        objectness=cal.objectness,
     )
     artifact = save(model, args.out)
-    evaluation = None if test is None else evaluate(model, test.probs, test.labels, test.correct)
+    evaluation = None
+    if test is not None:
+        evaluation = evaluate(model, test.probs, test.labels, test.correct, test.objectness)
     report = None
     if args.report is not None:
         from uq.report import write_report
