@@ -1,15 +1,16 @@
 """Frame-to-dispatch latency: perception + certification + plan + upload started.
 
-A 20-occlusion scene from the simulated world. For each of N rendered aerial frames the
-onboard models run (onnxruntime, the shipped weights), every output is certified with
+A scene of about 20 occlusions from the simulated world (``--density 0.25``: 21). For
+each of N rendered aerial frames the onboard models run (onnxruntime, the shipped weights), every output is certified with
 the shipped calibrations and fused; then the planner turns the tracks into a plan and
 the aerial route into a validated MAVLink mission (what is handed to the link). Two
 decisions are timed:
 
-* **first dispatch** — frame → perception → certification → first plan (first-solution
+* **first dispatch** — the survey's other frames already fused (not timed); then the
+  frame → perception → certification → fusion → first plan of every track (first-solution
   mode, since a re-plan follows anyway) → mission items built and validated;
 * **re-plan dispatch** — frame (with a new sighting) → perception → certification →
-  ``fleet.routing.replan`` of the 20-occlusion plan in progress with one request added
+  ``fleet.routing.replan`` of the scene's plan in progress (ground truth tracks) with one request added
   → mission items built and validated.
 
 Rendering the frame is not counted (a real camera delivers it). Prints a table with
@@ -22,25 +23,33 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
-import numpy as np
+# bench/ holds uq.py and perception.py, named like the packages: take bench/ off the
+# import path (Python puts the script's directory first) and put the repository on it.
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
 
-from coglance.labels import PLATFORM_LABELS
-from fleet.mavlink_mission import EndAction, SweepOptions, build_aerial_mission, validate_mission
-from fleet.routing import Objective, Problem, RobotProgress, replan, solve
-from fleet.routing_costs import Site
-from fleet.routing_params import SolveParams
-from fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, build_tasks
-from mission.decisions import TwoStageCertifier
-from mission.events import EventLog
-from mission.knowledge import Knowledge
-from mission.pipeline import Pipeline
-from mission.sim_wiring import SimCameras
-from mission.spec import load_mission
-from perception.types import CameraPose, Frame, View
-from sim.world import World
+import numpy as np  # noqa: E402
+
+from coglance.labels import PLATFORM_LABELS  # noqa: E402
+from fleet.mavlink_mission import EndAction, SweepOptions, build_aerial_mission, validate_mission  # noqa: E402
+from fleet.routing import Objective, Problem, RobotProgress, replan, solve  # noqa: E402
+from fleet.routing_costs import Site  # noqa: E402
+from fleet.routing_params import SolveParams  # noqa: E402
+from fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, build_tasks  # noqa: E402
+from mission.decisions import TwoStageCertifier  # noqa: E402
+from mission.events import EventLog  # noqa: E402
+from mission.knowledge import Knowledge  # noqa: E402
+from mission.pipeline import Pipeline  # noqa: E402
+from mission.sim_wiring import SimCameras  # noqa: E402
+from mission.spec import load_mission  # noqa: E402
+from perception.types import CameraPose, Frame, View  # noqa: E402
+from sim.world import World  # noqa: E402
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -53,6 +62,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--mission", default="missions/construction-site")
+    ap.add_argument(
+        "--density", type=float, default=0.25, help="world density (0.25: 21 occlusions)"
+    )
     args = ap.parse_args()
 
     import uq
@@ -60,15 +72,19 @@ def main() -> None:
     from perception.weights import default_paths
 
     spec = load_mission(args.mission)
-    world = World.generate(spec, density=0.16)  # about 20 occlusions on this site
-    n_occ = sum(spec.geofence.contains(tuple(o.footprint.centroid.coords[0])) for o in world.occlusions)
+    world = World.generate(spec, density=args.density)
+    n_occ = sum(
+        spec.geofence.contains(tuple(o.footprint.centroid.coords[0])) for o in world.occlusions
+    )
     paths = default_paths()
     seg = OcclusionSegmenter(paths.occlusion_onnx, threads=args.threads)
     det = PersonDetector(paths.detector_onnx, threads=args.threads)
     alloc = TwoStageCertifier(
         uq.load(paths.allocation_calibration, class_names=[x.value for x in PLATFORM_LABELS])
     )
-    detc = TwoStageCertifier(uq.load(paths.detection_calibration, class_names=list(det.class_names)))
+    detc = TwoStageCertifier(
+        uq.load(paths.detection_calibration, class_names=list(det.class_names))
+    )
     pipeline = Pipeline(occlusions=seg, detections=det, allocation=alloc, detection=detc)
     cams = SimCameras(world, seed=1)
     uav = spec.aerial[0]
@@ -94,8 +110,15 @@ def main() -> None:
         )  # fmt: skip
     site = Site(fence=spec.geofence, obstacles=spec.obstacles)
     robots = (
-        Robot(robot_id=uav.robot_id, kind=RobotKind.AERIAL, position_en=uav.start_en, speed_m_s=5.0),
-        Robot(robot_id="spot", kind=RobotKind.GROUND, position_en=spec.ground[0].start_en, speed_m_s=1.2),
+        Robot(
+            robot_id=uav.robot_id, kind=RobotKind.AERIAL, position_en=uav.start_en, speed_m_s=5.0
+        ),
+        Robot(
+            robot_id="spot",
+            kind=RobotKind.GROUND,
+            position_en=spec.ground[0].start_en,
+            speed_m_s=1.2,
+        ),
     )
     # the plan in progress that re-plans start from: the world's occlusions
     targets = [
@@ -109,15 +132,21 @@ def main() -> None:
         SolveParams(time_limit_s=2.0),
     )  # fmt: skip
     opts = SweepOptions(end_action=EndAction.LOITER)
-    first_ms, re_ms = [], []
+    first_ms, re_ms, n_tasks = [], [], []
     events = EventLog(__import__("pathlib").Path("/dev/null"), clock=lambda: 0.0)
+    survey = [pipeline.process(f, robot_id="uav", time_s=0.0) for f in frames]
     for k, frame in enumerate(frames):
-        # first dispatch
-        t0 = time.perf_counter()
+        # first dispatch: the survey's other frames are already fused (not timed); this
+        # frame is perceived, certified and fused, and every track is planned
         know = Knowledge(spec.geofence, events)
+        for j, r in enumerate(survey):
+            if j != k:
+                know.absorb(r, executing=False)
+        t0 = time.perf_counter()
         know.absorb(pipeline.process(frame, robot_id="uav", time_s=0.0), executing=False)
         tracks = know.occlusions.ready(require_confirmation=False)
         tasks = know.tasks_for([t.occlusion_id for t in tracks], [])
+        n_tasks.append(len(tasks))
         if tasks:
             plan = solve(
                 Problem(tasks=tuple(tasks), robots=robots, site=site),
@@ -142,8 +171,11 @@ def main() -> None:
             m = build_aerial_mission(replace(route), spec.frame, options=opts)
             validate_mission(m, fence=spec.geofence, frame=spec.frame)
         re_ms.append((time.perf_counter() - t0) * 1e3)
-    print(f"scene: {n_occ} true occlusions in {args.mission}; {args.frames} frames, "
-          f"{args.threads} onnxruntime threads")  # fmt: skip
+    print(f"scene: {n_occ} true occlusions in {args.mission} (plan in progress: "
+          f"{len(base.problem.tasks)} tasks); {args.frames} frames, "
+          f"{args.threads} onnxruntime threads; "
+          f"first dispatch plans every fused track (median "
+          f"{statistics.median(n_tasks):.0f} tasks)")  # fmt: skip
     print(f"{'decision':<34} {'median ms':>10} {'p95 ms':>10}")
     for name, xs in (("frame -> first dispatch", first_ms), ("frame -> re-plan dispatch", re_ms)):
         print(f"{name:<34} {statistics.median(xs):>10.1f} {_pct(xs, 0.95):>10.1f}")

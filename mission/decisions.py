@@ -21,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from uq import Abstained, Certified, TwoStage
+from uq.two_stage import SCORE_OBJECTNESS_X_MAX_PROB
 
 __all__ = [
     "ArgmaxCertifier",
@@ -73,11 +74,17 @@ class Decision:
 
 
 class Certifier(Protocol):
-    """Turns one softmax row (class order = ``class_names``) into a :class:`Decision`."""
+    """Turns one softmax row (class order = ``class_names``) into a :class:`Decision`.
+
+    ``objectness`` is the model's score that the object is there at all; a calibration
+    whose stage 1 thresholds objectness × max softmax needs it, the others ignore it.
+    """
 
     class_names: tuple[str, ...]
 
-    def decide(self, probs: Sequence[float] | np.ndarray) -> Decision: ...
+    def decide(
+        self, probs: Sequence[float] | np.ndarray, objectness: float | None = None
+    ) -> Decision: ...
 
 
 def _finite_or_none(v: float | None) -> float | None:
@@ -91,8 +98,11 @@ class TwoStageCertifier:
         self.model = model
         self.class_names = tuple(model.class_names)
 
-    def decide(self, probs: Sequence[float] | np.ndarray) -> Decision:
-        out = self.model.certify_one(np.asarray(probs, dtype=float))
+    def decide(
+        self, probs: Sequence[float] | np.ndarray, objectness: float | None = None
+    ) -> Decision:
+        obj = objectness if self.model.score == SCORE_OBJECTNESS_X_MAX_PROB else None
+        out = self.model.certify_one(np.asarray(probs, dtype=float), obj)
         if isinstance(out, Certified):
             return Decision(
                 kind=DecisionKind.CERTIFIED,
@@ -123,7 +133,9 @@ class ArgmaxCertifier:
     def __init__(self, class_names: Sequence[str]) -> None:
         self.class_names = tuple(class_names)
 
-    def decide(self, probs: Sequence[float] | np.ndarray) -> Decision:
+    def decide(
+        self, probs: Sequence[float] | np.ndarray, objectness: float | None = None
+    ) -> Decision:
         p = np.asarray(probs, dtype=float)
         top = self.class_names[int(np.argmax(p))]
         return Decision(
@@ -139,7 +151,9 @@ class ArgmaxCertifier:
 class ExactCertifier(ArgmaxCertifier):
     """Ground truth given as a one-hot row (the "Expert" baseline)."""
 
-    def decide(self, probs: Sequence[float] | np.ndarray) -> Decision:
+    def decide(
+        self, probs: Sequence[float] | np.ndarray, objectness: float | None = None
+    ) -> Decision:
         d = super().decide(probs)
         return Decision(
             kind=DecisionKind.EXACT,

@@ -104,7 +104,7 @@ class Pipeline:
                     OcclusionObservation(
                         footprint=fp,
                         probs=probs,
-                        decision=self.allocation.decide(probs),
+                        decision=self.allocation.decide(probs, p.confidence),
                         camera_en=cam_en,
                         frame_id=fid,
                         robot_id=robot_id,
@@ -122,7 +122,7 @@ class Pipeline:
                 sights.append(
                     SightingObservation(
                         point_en=(float(d.ground_point_enu[0]), float(d.ground_point_enu[1])),
-                        decision=self.detection.decide(d.probs),
+                        decision=self.detection.decide(d.probs, d.confidence),
                         robot_id=robot_id,
                         view=view,
                         frame_id=fid,

@@ -9,6 +9,7 @@ import pytest
 from shapely.geometry import box
 
 import uq
+from coglance.errors import CoGlanceError
 from coglance.labels import PlatformLabel
 from fleet.mavlink_mission import ItemRole, MavCmd, validate_mission
 from mission.decisions import ArgmaxCertifier, DecisionKind, ExactCertifier, TwoStageCertifier
@@ -63,6 +64,34 @@ def test_certifiers() -> None:
     raw = ArgmaxCertifier(("ground", "either", "both")).decide([0.4, 0.35, 0.25])
     assert raw.kind is DecisionKind.RAW and raw.label == "ground"
     assert ExactCertifier(("a", "b")).decide([0, 1]).confidence == 1.0
+
+
+def test_a_certifier_calibrated_on_objectness_uses_the_models_objectness() -> None:
+    rng = np.random.default_rng(1)
+    n = 3000
+    labels = rng.integers(0, 3, n)
+    logits = rng.normal(0, 1, (n, 3))
+    logits[np.arange(n), labels] += 3.0
+    probs = np.exp(logits) / np.exp(logits).sum(1, keepdims=True)
+    real = rng.random(n) < 0.7  # the rest are false positives with low objectness
+    obj = np.where(real, rng.uniform(0.7, 1.0, n), rng.uniform(0.2, 0.6, n))
+    y = np.where(real, labels, -1)
+    ok = real & (probs.argmax(1) == labels)
+    model = uq.calibrate(
+        probs,
+        y,
+        ok,
+        alpha=0.15,
+        delta=0.1,
+        class_names=["ground", "either", "both"],
+        objectness=obj,
+    )
+    cert = TwoStageCertifier(model)
+    peaked = [0.98, 0.01, 0.01]
+    assert cert.decide(peaked, 0.95).kind is DecisionKind.CERTIFIED
+    assert cert.decide(peaked, 0.3).kind is DecisionKind.ABSTAINED
+    with pytest.raises(CoGlanceError, match="objectness"):
+        cert.decide(peaked)
 
 
 def test_scoring_counts_detected_allocated_resolved_and_people() -> None:
