@@ -42,7 +42,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from coglance.errors import CoGlanceError, LinkError, PlanningError
-from fleet.drone_types import DroneLink, LandedState, MissionStatus
+from fleet.drone_types import DroneLink, FlightMode, LandedState, MissionStatus
 from fleet.ground import GroundRoute, WaypointKind, ground_route
 from fleet.ground_api import RobotState
 from fleet.ground_link import GroundLink, GroundStatus
@@ -119,6 +119,9 @@ class RunParams:
         Planner time limit for the first plan.
     fence_margin_m
         A drone this far outside the fence is a breach.
+    drone_waypoint_margin_m
+        The drone's waypoints and paths stay this far inside the fence: a multicopter
+        cuts and overshoots corners at cruise speed (the simulated one by up to 2–3 m).
     battery_reserve
         Share of the drone's endurance kept for the return (the planner's budget is
         the rest, less the time already flown).
@@ -133,6 +136,7 @@ class RunParams:
     makespan_weight_per_s: float = 2.0
     solve_time_limit_s: float = 1.0
     fence_margin_m: float = 0.5
+    drone_waypoint_margin_m: float = 3.0
     battery_reserve: float = 0.25
     seed: int = 0
 
@@ -242,6 +246,7 @@ class MissionRunner:
         self.ground_status: GroundStatus | None = None
         self.ground_fail_since: float | None = None
         self.ground_degraded = self.ugv is None or ground is None
+        self.drone_home = False  # sent home on its endurance; the ground robot carries on
         # plan state
         self.plan: Plan | None = None
         self.route: GroundRoute | None = None
@@ -435,12 +440,35 @@ class MissionRunner:
         self.events.emit("survey_done", frames=len(self._survey_frames))
         self._fire(Trigger.SURVEY_DONE, self._situation(frames_taken=len(self._survey_frames)))
 
+    def _link_failure(self, what: str, exc: Exception) -> Abort:
+        """A drone command failed: a lost link if telemetry has gone quiet too, else fatal."""
+        wall = self.watch.pose_wall
+        silent = None if wall is None else time.monotonic() - wall
+        if silent is not None and silent > 1.0:
+            return Abort(Trigger.DRONE_LOST, f"{what} and no telemetry for {silent:.1f} s: {exc}")
+        return Abort(Trigger.FATAL, f"{what}: {exc}")
+
     async def _upload_and_start(self, m: AerialMission, *, first_index: int, kind: str) -> None:
+        if self.watch.mode is FlightMode.MISSION:
+            # Still in AUTO.MISSION (e.g. the survey's loiter-unlimited end): PX4 would
+            # take the upload as an in-flight replacement and fly straight to the new
+            # item at its current index, on a leg nobody planned. Hold first.
+            try:
+                await self.drone.hold()
+            except LinkError as exc:
+                raise self._link_failure(f"hold before the {kind} upload refused", exc) from exc
+            self.events.emit("command", robot=self.uav.robot_id, command="hold", before=kind)
+            await self.watch.wait(
+                lambda: self.watch.mode is FlightMode.HOLD,
+                timeout_s=10,
+                what="the vehicle to hold",
+                poll_s=self.params.poll_s,
+            )
         try:
             rep = await self.drone.upload_mission(m)
         except LinkError as exc:
             self.events.emit("upload", robot=self.uav.robot_id, kind=kind, ok=False, error=str(exc))
-            raise Abort(Trigger.FATAL, f"{kind} mission upload failed: {exc}") from exc
+            raise self._link_failure(f"{kind} mission upload failed", exc) from exc
         self.events.emit(
             "upload",
             robot=self.uav.robot_id,
@@ -515,6 +543,7 @@ class MissionRunner:
                 sweep_radius_m=uav.sweep_radius_m,
                 sweep_points=uav.sweep_points,
                 budget_s=self._drone_budget_s(),
+                fence_margin_m=self.params.drone_waypoint_margin_m,
             )
         )
         if self.ugv is not None and not self.ground_degraded:
@@ -613,8 +642,8 @@ class MissionRunner:
     async def _dispatch(
         self, plan: Plan, *, first: bool, trim: tuple[str, int] | None = None
     ) -> None:
-        aerial = plan.route(self.uav.robot_id)
-        if aerial.stops:
+        aerial = plan.route(self.uav.robot_id) if not self.drone_home else None
+        if aerial is not None and aerial.stops:
             if trim is not None:
                 aerial = _trimmed(aerial, *trim)
             m = build_aerial_mission(aerial, self.spec.frame, options=self._sweep_options())
@@ -647,7 +676,7 @@ class MissionRunner:
                 ok=False,
                 error=str(exc),
             )
-            raise Abort(Trigger.FATAL, f"in-flight mission replacement failed: {exc}") from exc
+            raise self._link_failure("in-flight mission replacement failed", exc) from exc
         # the vehicle's own report is the truth: wait for it to show the intended item
         await self.watch.wait(
             lambda: (
@@ -745,17 +774,92 @@ class MissionRunner:
                 return
             if self.clock() - start_s > self.params.max_mission_s:
                 self.events.emit("timeout", mission_s=round(self.clock() - start_s, 1))
-                for tid in sorted(self._open_tasks()):
-                    self.summary.unresolved_tasks.append(tid)
-                self.visited.setdefault("timeout", set()).update(self._open_tasks())
-                for r in self.ledger.open_requests():
-                    r.status = RequestStatus.UNRESOLVED
-                self.pending_tasks.clear()
-                self._fire(Trigger.WORK_DONE)
+                self._leave_the_rest()
                 return
+            if not self.drone_home and self._drone_budget_spent():
+                await self._send_drone_home()
+                if self.ugv is None or self.ground_degraded:
+                    self._leave_the_rest()
+                    return
+                continue
             if changed:
                 self._status()
             await asyncio.sleep(self.params.poll_s)
+
+    async def _send_drone_home(self) -> None:
+        """The drone's endurance (less the reserve) is spent: it returns now, its own
+        tasks are left unresolved, its ``either`` tasks go to the ground robot, which
+        carries on with the mission (the controller keeps running on the landed drone)."""
+        assert self.plan is not None and self.uav.endurance_s is not None
+        self.drone_home = True
+        self.events.emit(
+            "budget_spent",
+            robot=self.uav.robot_id,
+            flown_s=round(self.clock() - (self.takeoff_s or 0.0), 1),
+            endurance_s=self.uav.endurance_s,
+            reserve=self.params.battery_reserve,
+        )
+        self.watch.flying_mission = False
+        try:
+            await self.drone.return_to_launch()
+            self.events.emit("command", robot=self.uav.robot_id, command="return_to_launch")
+        except LinkError as exc:
+            raise self._link_failure("return to launch refused", exc) from exc
+        if self.ugv is None or self.ground_degraded:
+            return
+        done = set().union(*self.visited.values()) if self.visited else set()
+        tasks = [*self.plan.problem.tasks, *self.pending_tasks]
+        keep = [t for t in tasks if t.task_id not in done and RobotKind.GROUND in t.allowed_kinds]
+        lost = [
+            t.task_id
+            for t in tasks
+            if t.task_id not in done and RobotKind.GROUND not in t.allowed_kinds
+        ]
+        self.pending_tasks.clear()
+        self.pending_removed.clear()
+        for tid in lost:
+            if tid not in self.summary.unresolved_tasks:
+                self.summary.unresolved_tasks.append(tid)
+        robots = tuple(r for r in self._robots() if r.kind is RobotKind.GROUND)
+        ground_cur = self._current_task(self.ugv.robot_id)
+        keep_ids = {t.task_id for t in keep}
+        committed = {self.ugv.robot_id: ground_cur} if ground_cur in keep_ids else {}
+        t0 = time.perf_counter()
+        problem = Problem(
+            tasks=tuple(keep),
+            robots=robots,
+            site=self.site,
+            objective=Objective(makespan_weight_per_s=self.params.makespan_weight_per_s),
+            committed=committed,
+        )
+        plan = await asyncio.to_thread(
+            solve,
+            problem,
+            SolveParams(seed=self.params.seed, time_limit_s=self.params.solve_time_limit_s),
+        )
+        plan = replace(plan, revision=self.plan.revision + 1)
+        self.visited.setdefault("drone_home", set()).update(lost)
+        self._record_plan(plan, latency_s=time.perf_counter() - t0)
+        self.events.emit("drone_home", unresolved=lost, ground_takes=[t.task_id for t in keep])
+        await self._dispatch(plan, first=False)
+        self.last_replan_s = self.clock()
+
+    def _drone_budget_spent(self) -> bool:
+        """The drone has flown its endurance less the reserve kept for the return."""
+        if self.uav.endurance_s is None or self.takeoff_s is None:
+            return False
+        flown = self.clock() - self.takeoff_s
+        return flown >= self.uav.endurance_s * (1.0 - self.params.battery_reserve)
+
+    def _leave_the_rest(self) -> None:
+        """Return with what is left: open tasks and requests are reported unresolved."""
+        for tid in sorted(self._open_tasks()):
+            self.summary.unresolved_tasks.append(tid)
+        self.visited.setdefault("timeout", set()).update(self._open_tasks())
+        for r in self.ledger.open_requests():
+            r.status = RequestStatus.UNRESOLVED
+        self.pending_tasks.clear()
+        self._fire(Trigger.WORK_DONE)
 
     def _mark_visited(self, task_id: str, robot_id: str) -> None:
         if task_id in self.visited.setdefault(robot_id, set()):
@@ -1082,11 +1186,12 @@ class MissionRunner:
         if self.machine.state is not State.RETURN:
             return
         self.watch.flying_mission = False
-        try:
-            await self.drone.return_to_launch()
-            self.events.emit("command", robot=self.uav.robot_id, command="return_to_launch")
-        except LinkError as exc:
-            raise Abort(Trigger.FATAL, f"return to launch refused: {exc}") from exc
+        if not self.drone_home:  # else it is on its way already, or down
+            try:
+                await self.drone.return_to_launch()
+                self.events.emit("command", robot=self.uav.robot_id, command="return_to_launch")
+            except LinkError as exc:
+                raise self._link_failure("return to launch refused", exc) from exc
         await self._ground_hold()
         timeout = self.clock.real_s(600.0) + 30.0
         await self.watch.wait(

@@ -115,16 +115,29 @@ class SightingLedger:
         A certified answer this close to a request settles it.
     max_attempts
         Ground visits a request gets before it is closed as unresolved.
+    request_views
+        Views whose uncertain detections raise a request (default: the drone's). An
+        uncertain detection from the ground robot is already the closer look a request
+        would send it for: it raises none and is recorded as ``uncertain`` (reported),
+        otherwise the robot's own doubts would keep it walking from one to the next.
     """
 
     def __init__(
-        self, *, merge_radius_m: float = 2.5, resolve_radius_m: float = 3.0, max_attempts: int = 2
+        self,
+        *,
+        merge_radius_m: float = 2.5,
+        resolve_radius_m: float = 3.0,
+        max_attempts: int = 2,
+        request_views: tuple[str, ...] = ("aerial",),
     ) -> None:
+        self.request_views = tuple(request_views)
         self.merge_radius_m = merge_radius_m
         self.resolve_radius_m = resolve_radius_m
         self.max_attempts = max_attempts
         self.finds: dict[str, Find] = {}
         self.requests: dict[str, ActiveRequest] = {}
+        #: Abstained close-up ground detections (no request raised; reported).
+        self.uncertain: list[SightingObservation] = []
         self._next_find = 1
         self._next_request = 1
 
@@ -147,6 +160,12 @@ class SightingLedger:
             if d <= radius and (best is None or d < best[0]):
                 best = (d, r)
         return None if best is None else best[1]
+
+    def _near_settled_request(self, p: tuple[float, float]) -> ActiveRequest | None:
+        for r in self.requests.values():
+            if not r.open and math.dist(p, r.point_en) <= self.merge_radius_m:
+                return r
+        return None
 
     def request_by_task_id(self, task_request_id: str) -> ActiveRequest | None:
         for r in self.requests.values():
@@ -209,6 +228,28 @@ class SightingLedger:
         if req is not None:
             req.observations.append(obs)
             out.append(LedgerEvent(kind="request_seen", ref=req.request_id, detail=obs.robot_id))
+            return out
+        settled = self._near_settled_request(obs.point_en)
+        if settled is not None:
+            settled.observations.append(obs)
+            out.append(
+                LedgerEvent(
+                    kind="ignored",
+                    ref=settled.request_id,
+                    detail=f"already looked at ({settled.status.value})",
+                )
+            )
+            return out
+        if obs.view not in self.request_views:
+            self.uncertain.append(obs)
+            out.append(
+                LedgerEvent(
+                    kind="uncertain",
+                    ref=None,
+                    detail=f"abstained ({obs.view}) at {obs.distance_m:.1f} m: set "
+                    f"{list(d.prediction_set)}, confidence {d.confidence:.2f}",
+                )
+            )
             return out
         rid = f"r{self._next_request}"
         self._next_request += 1

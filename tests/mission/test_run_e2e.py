@@ -69,26 +69,35 @@ def test_the_demo_mission_completes_and_lands(demo) -> None:
 
 
 def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
-    _res, events = demo
+    res, events = demo
     visits = visits_by_task(events)
     certs = {e["occlusion"]: e for e in events if e["type"] == "certification"}
-    plans = [e for e in events if e["type"] == "plan"]
-    tasks_of: dict[str, set[str]] = defaultdict(set)
-    for p in plans:
-        for tids in p["routes"].values():
+    # which robot's route each occlusion node was planned into (the last plan that had it)
+    robot_of: dict[str, str] = {}
+    nodes_of: dict[str, set[str]] = defaultdict(set)
+    for p in (e for e in events if e["type"] == "plan"):
+        for robot, tids in p["routes"].items():
             for tid in tids:
                 if tid.startswith("occ-"):
-                    tasks_of[tid[4:].split("/")[0]].add(tid)
+                    robot_of[tid] = robot
+                    nodes_of[tid[4:].split("/")[0]].add(tid)
+    unresolved = set(res.data["unresolved_tasks"])
     checked = {"ground": 0, "both": 0}
     for oid, c in certs.items():
-        robots = set().union(*(visits.get(t, set()) for t in tasks_of.get(oid, ())))
-        if not robots:
-            continue  # not reached (budget): reported unresolved, checked elsewhere
+        nodes = nodes_of.get(oid, set())
+        # every node is visited only by the robot it was planned for
+        for tid in nodes:
+            assert visits.get(tid, set()) <= {robot_of[tid]}, (tid, visits.get(tid))
+        if not any(visits.get(t) for t in nodes):
+            continue  # never reached: reported unresolved
         if c["decision"] == "certified" and c["label"] == "ground":
-            assert robots == {"spot"}, (oid, robots)
+            assert {robot_of[t] for t in nodes} == {"spot"}, (oid, nodes)
             checked["ground"] += 1
         if c["label"] == "both" or c["decision"] == "abstained":
-            assert robots == {"uav", "spot"}, (oid, robots)
+            # one node per robot; each visited by its robot or reported unresolved
+            assert {robot_of[t] for t in nodes} == {"uav", "spot"}, (oid, nodes)
+            for tid in nodes:
+                assert visits.get(tid) == {robot_of[tid]} or tid in unresolved, (tid, visits)
             checked["both"] += 1
     assert checked["ground"] >= 1 and checked["both"] >= 1, checked
 
@@ -97,8 +106,29 @@ def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(demo) -> N
     _res, events = demo
     raised = [e for e in events if e["type"] == "request" and e.get("view") == "aerial"]
     assert raised, "no active-perception request was raised"
-    resolved = [e for e in events if e["type"] == "request_resolved" and e.get("robot") == "spot"]
+    # settled by a certified answer from the ground robot's own frames (not just given up)
+    resolved = [
+        e
+        for e in events
+        if e["type"] == "request_resolved"
+        and e.get("robot") == "spot"
+        and str(e.get("detail", "")).startswith(("found", "clear"))
+    ]
     assert any(r["ref"] in {q["ref"] for q in raised} for r in resolved), resolved
+
+
+def test_a_spent_drone_goes_home_and_the_ground_robot_carries_on(demo) -> None:
+    _res, events = demo
+    spent = [e for e in events if e["type"] == "budget_spent"]
+    if not spent:
+        pytest.skip("the drone finished its work within its endurance in this run")
+    t = spent[0]["t_s"]
+    assert spent[0]["flown_s"] >= 0.75 * spent[0]["endurance_s"] - 1.0
+    rtl = [e for e in events if e["type"] == "command" and e.get("command") == "return_to_launch"]
+    assert rtl and rtl[0]["t_s"] >= t
+    assert any(e["type"] == "drone_home" for e in events)
+    assert not [e for e in events if e["type"] == "visit" and e["robot"] == "uav" and e["t_s"] > t]
+    assert [e for e in events if e["type"] == "visit" and e["robot"] == "spot" and e["t_s"] > t]
 
 
 def test_an_in_flight_replan_continued_from_the_intended_item(demo) -> None:

@@ -80,3 +80,23 @@ def test_sightings_that_cannot_be_people_are_ignored() -> None:
     assert evs[0].kind == "ignored" and not led.requests
     led.observe(sight((0, 0), decision("person")))
     assert led.observe(sight((1, 0), decision(None, conf=0.4)))[0].detail == "near a certified find"
+
+
+def test_the_ground_robots_own_doubts_raise_no_request_but_are_kept() -> None:
+    led = SightingLedger()
+    evs = led.observe(sight((30, 0), decision(None, conf=0.5), view="ground", robot="spot"))
+    assert [e.kind for e in evs] == ["uncertain"]
+    assert not led.requests and len(led.uncertain) == 1
+    # a ledger configured to take requests from both views does raise one
+    both = SightingLedger(request_views=("aerial", "ground"))
+    assert both.observe(sight((30, 0), decision(None), view="ground"))[0].kind == "request"
+
+
+def test_a_spot_already_looked_at_is_not_requested_again() -> None:
+    led = SightingLedger(max_attempts=1)
+    rid = led.observe(sight((5, 5), decision(None, conf=0.5)))[0].ref
+    ev = led.visited(rid)
+    assert ev is not None and led.requests[rid].status is RequestStatus.UNRESOLVED
+    again = led.observe(sight((5.5, 5), decision(None, conf=0.5)))
+    assert [e.kind for e in again] == ["ignored"] and again[0].ref == rid
+    assert len(led.requests) == 1
