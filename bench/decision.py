@@ -1,17 +1,17 @@
 """Frame-to-dispatch latency: perception + certification + plan + upload started.
 
 A scene of about 20 occlusions from the simulated world (``--density 0.25``: 21). For
-each of N rendered aerial frames the onboard models run (onnxruntime, the shipped weights), every output is certified with
-the shipped calibrations and fused; then the planner turns the tracks into a plan and
-the aerial route into a validated MAVLink mission (what is handed to the link). Two
-decisions are timed:
+each of N rendered aerial frames the onboard models run (onnxruntime, the shipped
+weights), every output is certified with the shipped calibrations and fused; then the
+planner turns the tracks into a plan and the aerial route into a validated MAVLink
+mission (what is handed to the link). Two decisions are timed:
 
 * **first dispatch** — the survey's other frames already fused (not timed); then the
   frame → perception → certification → fusion → first plan of every track (first-solution
   mode, since a re-plan follows anyway) → mission items built and validated;
 * **re-plan dispatch** — frame (with a new sighting) → perception → certification →
-  ``fleet.routing.replan`` of the scene's plan in progress (ground truth tracks) with one request added
-  → mission items built and validated.
+  ``fleet.routing.replan`` of the scene's plan in progress (ground truth tracks) with
+  one request added → mission items built and validated.
 
 Rendering the frame is not counted (a real camera delivers it). Prints a table with
 median and p95 in milliseconds. Target: under 250 ms on this CPU.

@@ -926,7 +926,7 @@ class MavsdkDroneLink:
                     return
                 if same and c.state == MissionStatus.NO_MISSION:
                     invalid_since = invalid_since or time.monotonic()
-                    if time.monotonic() - invalid_since > 0.3:  # give its STATUSTEXT time
+                    if time.monotonic() - invalid_since > 1.5:  # give its STATUSTEXT time
                         raise UploadRejected(
                             f"{self.robot_id}: the vehicle accepted the mission but reports it "
                             "invalid (MISSION_CURRENT mission_state NO_MISSION) and gave no reason",

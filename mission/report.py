@@ -17,7 +17,6 @@ from typing import Any
 from fleet.mission_plan import save_mission_plan
 from mission.runner import MissionRunner
 from mission.scoring import RunScore, TruthPerson
-from mission.sightings import RequestStatus
 
 __all__ = ["LABEL_COLOURS", "summary_data", "write_map", "write_report"]
 
@@ -268,9 +267,8 @@ def write_report(
             [
                 "… resolved (found / clear / unresolved / open)",
                 " / ".join(
-                    str(sum(r["status"] == st.value for r in reqs))
-                    for st in RequestStatus
-                    if st.value in ("found", "clear", "unresolved", "open")
+                    str(sum(r["status"] == st for r in reqs))
+                    for st in ("found", "clear", "unresolved", "open")
                 ),
             ],
             [

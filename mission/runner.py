@@ -122,6 +122,9 @@ class RunParams:
     drone_waypoint_margin_m
         The drone's waypoints and paths stay this far inside the fence: a multicopter
         cuts and overshoots corners at cruise speed (the simulated one by up to 2–3 m).
+    request_looks, request_look_interval_mission_s
+        Frames the ground robot takes while it dwells at a request's viewpoint (while the
+        request is open), this much mission time apart.
     battery_reserve
         Share of the drone's endurance kept for the return (the planner's budget is
         the rest, less the time already flown).
@@ -137,6 +140,8 @@ class RunParams:
     solve_time_limit_s: float = 1.0
     fence_margin_m: float = 0.5
     drone_waypoint_margin_m: float = 3.0
+    request_looks: int = 3
+    request_look_interval_mission_s: float = 1.0
     battery_reserve: float = 0.25
     seed: int = 0
 
@@ -258,6 +263,7 @@ class MissionRunner:
         self.last_replan_s = -math.inf
         self._frames_at: set[tuple[int, int]] = set()  # (mission revision, seq)
         self._ground_frames_at: set[tuple[int, int]] = set()  # (route revision, index)
+        self._ground_looks: dict[tuple[int, int], tuple[int, float]] = {}  # key -> (n, last t)
         self._survey_frames: list[Frame] = []
 
     # ------------------------------------------------------------------ bookkeeping
@@ -709,6 +715,20 @@ class MissionRunner:
 
     async def _push_ground(self, groute_rr: RobotRoute) -> None:
         assert self.ground is not None and self.ugv is not None
+        # a request's viewpoint: stand long enough for its looks (see request_looks)
+        look_s = self.params.request_looks * self.params.request_look_interval_mission_s
+        stops = tuple(
+            replace(
+                st,
+                viewpoints=tuple(
+                    replace(vp, hold_s=max(vp.hold_s, look_s)) for vp in st.viewpoints
+                ),
+            )
+            if st.task_id in self.request_task
+            else st
+            for st in groute_rr.stops
+        )
+        groute_rr = replace(groute_rr, stops=stops)
         route = ground_route(groute_rr, self.spec.frame, route_id=f"{self.ugv.robot_id}-route")
         try:
             res = await self.ground.push_route(route, start_index=0)
@@ -979,13 +999,23 @@ class MissionRunner:
             return False
         changed = False
         idx = len(route.waypoints) if st.state is RobotState.COMPLETED else (st.waypoint_index or 0)
-        # at a viewpoint: take the frame while the robot stands there
+        # at a viewpoint: take the frame while the robot stands there; at a request's
+        # viewpoint a few, spaced in time (each frame's light and sensor noise differ)
         if st.state in (RobotState.DWELLING,) and idx < len(route.waypoints):
             wp = route.waypoints[idx]
             key = (route.revision, idx)
             if wp.kind is WaypointKind.VIEWPOINT and key not in self._ground_frames_at:
                 self._ground_frames_at.add(key)
+                self._ground_looks[key] = (1, self.clock())
                 changed |= await self._ground_frame(wp.task_id)
+            elif wp.kind is WaypointKind.VIEWPOINT and wp.task_id in self.request_task:
+                n, last = self._ground_looks.get(key, (1, self.clock()))
+                rid = self.request_task[wp.task_id]
+                still_open = any(r.request_id == rid for r in self.ledger.open_requests())
+                due = self.clock() - last >= self.params.request_look_interval_mission_s
+                if still_open and n < self.params.request_looks and due:
+                    self._ground_looks[key] = (n + 1, self.clock())
+                    changed |= await self._ground_frame(wp.task_id)
         # waypoints passed: their tasks are visited
         for k in range(min(idx, len(route.waypoints))):
             wp = route.waypoints[k]

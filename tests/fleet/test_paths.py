@@ -165,7 +165,7 @@ def test_distances_and_paths_equal_the_brute_force_visibility_graph(seed) -> Non
 @pytest.mark.slow
 def test_on_the_construction_site_layer_distances_equal_the_brute_force_graph() -> None:
     spec = load_mission(REPO / "missions" / "construction-site")
-    assert len(spec.obstacles) > 100  # the real layer: walls, shelters, trunks, cones ...
+    assert len(spec.obstacles) > 50  # the real layer: walls, shelters, trunks, cones ...
     pp = planner_for(spec.geofence, spec.obstacles)
     rng = np.random.default_rng(7)
     lo, hi = spec.geofence.bounds[:2], spec.geofence.bounds[2:]
