@@ -61,7 +61,8 @@ BIG = 10**12
 
 #: Aerial viewpoints and legs keep this much height above an obstacle of known height.
 AIR_VERTICAL_CLEARANCE_M = 2.0
-#: A robot position this close to free space is moved onto it (localisation noise).
+#: A robot position this far past its clearance margin is moved onto free space (noise,
+#: a cut corner); farther is refused.
 POSITION_TOLERANCE_M = 1.5
 
 
@@ -147,13 +148,20 @@ class TravelModel:
     def start_point(self, robot: Robot, position: Sequence[float]) -> tuple[float, float]:
         """The robot's position, moved onto free space if within the tolerance.
 
+        Free space keeps the robot's clearance (body radius, or the drone's fence margin)
+        from the fence and obstacles; a robot may really be inside that margin (a drone
+        cuts a corner), so the tolerance is the clearance plus ``POSITION_TOLERANCE_M``
+        past it.
+
         Raises
         ------
         PlanningError
-            If the position is further than the tolerance from free space.
+            If the position is further than that from free space.
         """
+        planner = self.planner(robot)
+        tolerance = POSITION_TOLERANCE_M + planner.clearance_m
         try:
-            return self.planner(robot).nearest_free(position, max_move_m=POSITION_TOLERANCE_M)
+            return planner.nearest_free(position, max_move_m=tolerance)
         except PlanningError as exc:
             raise PlanningError(f"robot {robot.robot_id!r}: {exc}") from exc
 
