@@ -827,27 +827,43 @@ class MissionRunner:
             raise self._link_failure("return to launch refused", exc) from exc
         if self.ugv is None or self.ground_degraded:
             return
-        done = set().union(*self.visited.values()) if self.visited else set()
-        tasks = [*self.plan.problem.tasks, *self.pending_tasks]
-        keep = [t for t in tasks if t.task_id not in done and RobotKind.GROUND in t.allowed_kinds]
-        lost = [
-            t.task_id
-            for t in tasks
-            if t.task_id not in done and RobotKind.GROUND not in t.allowed_kinds
-        ]
-        self.pending_tasks.clear()
+        keep, lost = self._hand_over(RobotKind.GROUND)
         self.pending_removed.clear()
+        plan, latency_s = await self._solve_alone(keep, RobotKind.GROUND, self.ugv.robot_id)
+        self.visited.setdefault("drone_home", set()).update(lost)
+        self._record_plan(plan, latency_s=latency_s)
+        self.events.emit("drone_home", unresolved=lost, ground_takes=[t.task_id for t in keep])
+        await self._dispatch(plan, first=False)
+        self.last_replan_s = self.clock()
+
+    def _hand_over(self, kind: RobotKind) -> tuple[list[Task], list[str]]:
+        """Open tasks when only robots of ``kind`` are left: the ones they can serve, and
+        the ids of the rest, which are reported unresolved. Pending tasks are taken in."""
+        assert self.plan is not None
+        done = set().union(*self.visited.values()) if self.visited else set()
+        open_tasks = [
+            t for t in (*self.plan.problem.tasks, *self.pending_tasks) if t.task_id not in done
+        ]
+        keep = [t for t in open_tasks if kind in t.allowed_kinds]
+        lost = [t.task_id for t in open_tasks if kind not in t.allowed_kinds]
+        self.pending_tasks.clear()
         for tid in lost:
             if tid not in self.summary.unresolved_tasks:
                 self.summary.unresolved_tasks.append(tid)
-        robots = tuple(r for r in self._robots() if r.kind is RobotKind.GROUND)
-        ground_cur = self._current_task(self.ugv.robot_id)
-        keep_ids = {t.task_id for t in keep}
-        committed = {self.ugv.robot_id: ground_cur} if ground_cur in keep_ids else {}
+        return keep, lost
+
+    async def _solve_alone(
+        self, tasks: list[Task], kind: RobotKind, robot_id: str
+    ) -> tuple[Plan, float]:
+        """A fresh plan of ``tasks`` for the robots of ``kind`` (the one serving a task
+        now keeps it); returns the plan, one revision up, and the solve's latency."""
+        assert self.plan is not None
+        current = self._current_task(robot_id)
+        committed = {robot_id: current} if current in {t.task_id for t in tasks} else {}
         t0 = time.perf_counter()
         problem = Problem(
-            tasks=tuple(keep),
-            robots=robots,
+            tasks=tuple(tasks),
+            robots=tuple(r for r in self._robots() if r.kind is kind),
             site=self.site,
             objective=Objective(makespan_weight_per_s=self.params.makespan_weight_per_s),
             committed=committed,
@@ -857,12 +873,7 @@ class MissionRunner:
             problem,
             SolveParams(seed=self.params.seed, time_limit_s=self.params.solve_time_limit_s),
         )
-        plan = replace(plan, revision=self.plan.revision + 1)
-        self.visited.setdefault("drone_home", set()).update(lost)
-        self._record_plan(plan, latency_s=time.perf_counter() - t0)
-        self.events.emit("drone_home", unresolved=lost, ground_takes=[t.task_id for t in keep])
-        await self._dispatch(plan, first=False)
-        self.last_replan_s = self.clock()
+        return replace(plan, revision=self.plan.revision + 1), time.perf_counter() - t0
 
     def _drone_budget_spent(self) -> bool:
         """The drone has flown its endurance less the reserve kept for the return."""
@@ -1166,47 +1177,17 @@ class MissionRunner:
         self.ground_degraded = True
         self.events.emit("ground_lost", robot=self.ugv.robot_id, after_s=self.params.ground_retry_s)
         self._fire(Trigger.GROUND_LOST)
-        done = set().union(*self.visited.values()) if self.visited else set()
-        keep = [
-            t
-            for t in (*self.plan.problem.tasks, *self.pending_tasks)
-            if t.task_id not in done and RobotKind.AERIAL in t.allowed_kinds
-        ]
-        lost = [
-            t.task_id
-            for t in (*self.plan.problem.tasks, *self.pending_tasks)
-            if t.task_id not in done and RobotKind.AERIAL not in t.allowed_kinds
-        ]
-        self.pending_tasks.clear()
-        for tid in lost:
-            if tid not in self.summary.unresolved_tasks:
-                self.summary.unresolved_tasks.append(tid)
+        keep, lost = self._hand_over(RobotKind.AERIAL)
         for r in self.ledger.open_requests():
             r.status = RequestStatus.UNRESOLVED
             self.events.emit(
                 "request_resolved", ref=r.request_id, detail="unresolved: ground robot lost"
             )
-        drone_cur = self._current_task(self.uav.robot_id)
-        trim = self._drone_trim(drone_cur)
-        robots = tuple(r for r in self._robots() if r.kind is RobotKind.AERIAL)
-        committed = {self.uav.robot_id: drone_cur} if drone_cur in {t.task_id for t in keep} else {}
-        t0 = time.perf_counter()
-        problem = Problem(
-            tasks=tuple(keep),
-            robots=robots,
-            site=self.site,
-            objective=Objective(makespan_weight_per_s=self.params.makespan_weight_per_s),
-            committed=committed,
-        )
-        plan = await asyncio.to_thread(
-            solve,
-            problem,
-            SolveParams(seed=self.params.seed, time_limit_s=self.params.solve_time_limit_s),
-        )
-        plan = replace(plan, revision=self.plan.revision + 1)
+        trim = self._drone_trim(self._current_task(self.uav.robot_id))
+        plan, latency_s = await self._solve_alone(keep, RobotKind.AERIAL, self.uav.robot_id)
         self.visited = {self.uav.robot_id: set(self.visited.get(self.uav.robot_id, set()))}
         self.visited.setdefault("lost", set()).update(lost)
-        self._record_plan(plan, latency_s=time.perf_counter() - t0)
+        self._record_plan(plan, latency_s=latency_s)
         self.events.emit("degraded", unresolved=lost, drone_takes=[t.task_id for t in keep])
         await self._dispatch(plan, first=False, trim=trim)
         self._fire(Trigger.REPLANNED)
