@@ -191,7 +191,7 @@ def check_confidences(
     bad = ~(np.isfinite(c) & (c >= 0.0) & (c <= 1.0))
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
-        raise CalibrationError(f"{name} row {row} is {c[row]!r}; confidences lie in [0, 1]")
+        raise CalibrationError(f"{name} row {row} is {float(c[row])!r}; confidences lie in [0, 1]")
     return c
 
 

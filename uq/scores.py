@@ -32,6 +32,7 @@ import numpy.typing as npt
 from coglance.errors import CalibrationError
 from uq.inputs import (
     check_class_names,
+    check_confidences,
     check_correct,
     check_labels,
     check_no_class_incorrect,
@@ -80,15 +81,10 @@ class Scores:
             check_no_class_incorrect(y, ok)
             object.__setattr__(self, "correct", ok)
         if self.objectness is not None:
-            obj = np.asarray(self.objectness, dtype=np.float64)
+            obj = check_confidences(self.objectness, name="objectness")
             if obj.shape != (p.shape[0],):
                 raise CalibrationError(
                     f"objectness has shape {obj.shape}; expected ({p.shape[0]},), one per row"
-                )
-            bad = np.flatnonzero(~np.isfinite(obj) | (obj < 0.0) | (obj > 1.0))
-            if bad.size:
-                raise CalibrationError(
-                    f"row {int(bad[0])}: objectness {float(obj[bad[0]])!r} must be in [0, 1]"
                 )
             object.__setattr__(self, "objectness", obj)
 

@@ -33,6 +33,7 @@ from uq.conformal import ConformalCalibration, calibrate_conformal
 from uq.inputs import (
     NO_CLASS,
     check_class_names,
+    check_confidences,
     check_correct,
     check_labels,
     check_level,
@@ -383,15 +384,10 @@ def stage1_scores(
             "this calibration thresholds objectness × max softmax (score "
             "'objectness_x_max_prob'); pass the objectness of every row"
         )
-    obj = np.asarray(objectness, dtype=np.float64).reshape(-1)
+    obj = check_confidences(np.reshape(objectness, -1), name="objectness")
     if obj.shape != top.shape:
         raise CalibrationError(
             f"objectness has {obj.size} values for {top.size} rows; give one per row"
-        )
-    bad = np.flatnonzero(~np.isfinite(obj) | (obj < 0.0) | (obj > 1.0))
-    if bad.size:
-        raise CalibrationError(
-            f"objectness row {int(bad[0])} is {float(obj[bad[0]])!r}; it must be in [0, 1]"
         )
     return obj * top
 

@@ -96,7 +96,8 @@ def test_score_files_carry_the_objectness_by_name(detections, tmp_path):
         with pytest.raises(ScoresFileError, match="'score'"):
             load_scores(f, objectness="score")
     np.savez(tmp_path / "bad.npz", probs=p[:3], labels=y[:3], confidence=[0.2, 2.0, 0.3])
-    with pytest.raises(ScoresFileError, match=r"bad.npz: row 1: objectness 2.0"):
+    bad_row = r"bad.npz: objectness row 1 is 2.0; confidences lie in \[0, 1\]"
+    with pytest.raises(ScoresFileError, match=bad_row):
         load_scores(tmp_path / "bad.npz", objectness="confidence")
 
 
