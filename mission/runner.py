@@ -767,6 +767,13 @@ class MissionRunner:
             changed = False
             for seq in self.watch.newly_reached():
                 changed |= await self._on_drone_reached(seq)
+            # before the ground and re-plan branches, which can `continue` past it
+            if not self.drone_home and self._drone_budget_spent():
+                await self._send_drone_home()
+                if self.ugv is None or self.ground_degraded:
+                    self._leave_the_rest()
+                    return
+                continue
             changed |= await self._poll_ground()
             if (
                 self.ground_fail_since is not None
@@ -796,12 +803,6 @@ class MissionRunner:
                 self.events.emit("timeout", mission_s=round(self.clock() - start_s, 1))
                 self._leave_the_rest()
                 return
-            if not self.drone_home and self._drone_budget_spent():
-                await self._send_drone_home()
-                if self.ugv is None or self.ground_degraded:
-                    self._leave_the_rest()
-                    return
-                continue
             if changed:
                 self._status()
             await asyncio.sleep(self.params.poll_s)
