@@ -225,6 +225,8 @@ def test_replacing_the_mission_mid_flight_continues_from_the_intended_item() -> 
             assert report.mission_id == v.missions.crcs[0]
             assert v.state().current_seq >= nxt and v.state().mode is Px4Mode.AUTO_MISSION
             await until(lambda: v.state().current_seq >= new.index_of("occ-3", 2), 30.0)
+            # MISSION_ITEM_REACHED comes over UDP after the vehicle's own state moves on
+            await until(lambda: len(link.reached_items()) > reached_before, 10.0, "the reports")
             after = link.reached_items()[reached_before:]
             assert after and min(after) >= nxt + 1  # flew the new items from nxt on
             assert v.state().roi is not None  # occ-3's ROI item ran
