@@ -1158,6 +1158,8 @@ class MissionRunner:
             )
         except PlanningError as exc:
             self.events.emit("plan_error", error=str(exc))
+            # a drone outside the fence cannot be planned for: report the breach itself
+            self.watch.check()
             raise Abort(Trigger.FATAL, f"re-planning failed: {exc}") from exc
         latency = time.perf_counter() - t0
         self._record_plan(plan, latency_s=latency)
