@@ -876,12 +876,13 @@ class MavsdkDroneLink:
             return UploadReport(
                 mission_id=0, items=0, attempts=1, upload_s=0.0, verify_s=0.0, valid_s=0.0
             )
+        t_start = time.monotonic()
         mission_id, attempts, t_ack = await self._transfer(items, MissionType.MISSION, "mission")
         t1 = time.monotonic()
         await self._verify(items, MissionType.MISSION, "mission")
         t2 = time.monotonic()
         self._mission = mission
-        await self._wait_valid(mission, mission_id, t_ack)
+        await self._wait_valid(mission, mission_id, t_ack, texts_since=t_start)
         t3 = time.monotonic()
         log.info(
             "%s: mission of %d items uploaded (%.2f s), verified (%.2f s), valid (%.2f s)",
@@ -908,14 +909,22 @@ class MavsdkDroneLink:
         if result != MissionRawResult.SUCCESS:
             raise LinkError(f"{self.robot_id}: clearing the mission failed ({result.name})")
 
-    async def _wait_valid(self, mission: AerialMission, mission_id: int, t_ack: float) -> None:
-        """Wait for ``MISSION_CURRENT`` to show the new mission valid (see the module doc)."""
+    async def _wait_valid(
+        self, mission: AerialMission, mission_id: int, t_ack: float, *, texts_since: float
+    ) -> None:
+        """Wait for ``MISSION_CURRENT`` to show the new mission valid (see the module doc).
+
+        A rejection text counts from the upload's start (``texts_since``), not from the
+        ack: the STATUSTEXT stream and the transfer's own ack reach us on different
+        paths, and the text can be seen first."""
         opts = self.options
         deadline = time.monotonic() + opts.valid_timeout_s
         invalid_since: float | None = None
         while time.monotonic() < deadline:
             texts = [
-                t for t in self._watch.texts if t.time_s >= t_ack and _REJECTION.search(t.text)
+                t
+                for t in self._watch.texts
+                if t.time_s >= texts_since and _REJECTION.search(t.text)
             ]
             if texts:
                 raise self._feasibility_error(mission, texts[-1].text)

@@ -75,29 +75,37 @@ def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
     # which robot's route each occlusion node was planned into (the last plan that had it)
     robot_of: dict[str, str] = {}
     nodes_of: dict[str, set[str]] = defaultdict(set)
+    unserved: set[str] = set()  # in the last plan that listed them: reported, not flown
     for p in (e for e in events if e["type"] == "plan"):
         for robot, tids in p["routes"].items():
             for tid in tids:
                 if tid.startswith("occ-"):
                     robot_of[tid] = robot
                     nodes_of[tid[4:].split("/")[0]].add(tid)
+                    unserved.discard(tid)
+        for u in p["unserved"]:
+            if u["task"].startswith("occ-"):
+                nodes_of[u["task"][4:].split("/")[0]].add(u["task"])
+                unserved.add(u["task"])
     unresolved = set(res.data["unresolved_tasks"])
     checked = {"ground": 0, "both": 0}
     for oid, c in certs.items():
         nodes = nodes_of.get(oid, set())
         # every node is visited only by the robot it was planned for
         for tid in nodes:
-            assert visits.get(tid, set()) <= {robot_of[tid]}, (tid, visits.get(tid))
+            assert visits.get(tid, set()) <= {robot_of.get(tid)}, (tid, visits.get(tid))
         if not any(visits.get(t) for t in nodes):
             continue  # never reached: reported unresolved
         if c["decision"] == "certified" and c["label"] == "ground":
-            assert {robot_of[t] for t in nodes} == {"spot"}, (oid, nodes)
+            assert {robot_of.get(t) for t in nodes} == {"spot"}, (oid, nodes)
             checked["ground"] += 1
         if c["label"] == "both" or c["decision"] == "abstained":
-            # one node per robot; each visited by its robot or reported unresolved
-            assert {robot_of[t] for t in nodes} == {"uav", "spot"}, (oid, nodes)
-            for tid in nodes:
-                assert visits.get(tid) == {robot_of[tid]} or tid in unresolved, (tid, visits)
+            # one node per robot (the drone's may be unserved once it has gone home);
+            # each visited by its robot, or reported unresolved or unserved
+            assert nodes == {f"occ-{oid}/aerial", f"occ-{oid}/ground"}, (oid, nodes)
+            for tid, robot in ((f"occ-{oid}/aerial", "uav"), (f"occ-{oid}/ground", "spot")):
+                assert robot_of.get(tid, robot) == robot, (tid, robot_of.get(tid))
+                assert visits.get(tid) == {robot} or tid in unresolved | unserved, (tid, visits)
             checked["both"] += 1
     assert checked["ground"] >= 1 and checked["both"] >= 1, checked
 
