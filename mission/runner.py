@@ -1144,6 +1144,12 @@ class MissionRunner:
         self._fire(Trigger.REPLAN_NEEDED)
         t0 = time.perf_counter()
         new = list(self.pending_tasks)
+        if self.drone_home:  # the drone's halves of new tasks: nobody left to serve them
+            for t in new:
+                lost = RobotKind.GROUND not in t.allowed_kinds
+                if lost and t.task_id not in self.summary.unresolved_tasks:
+                    self.summary.unresolved_tasks.append(t.task_id)
+            new = [t for t in new if RobotKind.GROUND in t.allowed_kinds]
         removed = [
             t for t in self.pending_removed if t in {x.task_id for x in self.plan.problem.tasks}
         ]

@@ -88,6 +88,9 @@ def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
                 nodes_of[u["task"][4:].split("/")[0]].add(u["task"])
                 unserved.add(u["task"])
     unresolved = set(res.data["unresolved_tasks"])
+    for tid in unresolved:  # e.g. the drone's half of an occlusion found after it went home
+        if tid.startswith("occ-"):
+            nodes_of[tid[4:].split("/")[0]].add(tid)
     checked = {"ground": 0, "both": 0}
     for oid, c in certs.items():
         nodes = nodes_of.get(oid, set())
