@@ -312,8 +312,12 @@ def test_in_flight_upload_keeps_the_index_clamped_and_drops_the_roi() -> None:
         s = v.state()
         assert s.mode is Px4Mode.AUTO_MISSION and s.roi is None
         # MISSION_SET_CURRENT moves it (the message, not the unsupported command).
+        # The change is reported at once; the vehicle may reach item 1 (about 0.2 s here)
+        # before the next periodic report, so look from before the send.
+        t = time.monotonic()
         c.send(c.codec.mission_set_current_encode(1, 1, 1))
-        c.wait("MISSION_CURRENT", lambda m: m.seq == 1 and m.mission_id == ack2.opaque_id)
+        c.wait("MISSION_CURRENT", lambda m: m.seq == 1 and m.mission_id == ack2.opaque_id,
+               since=t)  # fmt: skip
 
 
 def test_rtl_lands_and_disarms_and_geofence_breach_takes_the_configured_action() -> None:
