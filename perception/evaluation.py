@@ -23,7 +23,11 @@ accuracy = matched pairs with the right label / matched pairs; and all of these 
 view (aerial / ground / unknown) when frames say their view. When the data give each
 true box its visible fraction (:attr:`perception.data.samples.Sample.visible_fraction`),
 ``visibility`` holds the per-class recall over the truths at least
-:data:`VISIBLE_MIN_FRACTION` visible, overall and per view.
+:data:`VISIBLE_MIN_FRACTION` visible, overall, per view and per size.
+
+Both reports carry ``by_size``: recall over the truths in each size band, the size of a
+truth being the square root of its pixel area (its mask where it has one, else its box)
+with the band edges :data:`SIZE_EDGES_PX` — where a model loses its objects.
 
 Score export (for ``coglance calibrate``): one *unit* per prediction at or above the
 threshold: its softmax, a true label, and ``correct``. A prediction that won a match
@@ -40,6 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -50,6 +55,7 @@ from perception.types import View
 
 __all__ = [
     "NO_TRUE_CLASS",
+    "SIZE_EDGES_PX",
     "THRESHOLD_GRID",
     "UNIT_MIN_IOU",
     "VISIBLE_MIN_FRACTION",
@@ -64,6 +70,8 @@ UNIT_MIN_IOU = 0.1
 NO_TRUE_CLASS = -1
 #: People at least this visible count for the detector's recall target.
 VISIBLE_MIN_FRACTION = 0.3
+#: Edges of the size bands (square root of the truth's pixel area) in ``by_size``.
+SIZE_EDGES_PX = (10.0, 20.0, 40.0)
 #: Confidence thresholds scanned for the best operating point.
 THRESHOLD_GRID = np.round(np.arange(0.05, 0.951, 0.025), 3)
 
@@ -99,6 +107,7 @@ class _Store:
     gt_match_score: list[float] = field(default_factory=list)  # score of its match or -1
     gt_match_label: list[int] = field(default_factory=list)  # predicted label of match
     gt_visible: list[float] = field(default_factory=list)  # visible fraction or -1
+    gt_size: list[float] = field(default_factory=list)  # sqrt of pixel area
     images: int = 0
 
     def arrays(self, k: int) -> dict[str, np.ndarray]:
@@ -118,6 +127,7 @@ class _Store:
             "gt_match_score": np.array(self.gt_match_score, np.float64),
             "gt_match_label": np.array(self.gt_match_label, np.int64),
             "gt_visible": np.array(self.gt_visible, np.float64),
+            "gt_size": np.array(self.gt_size, np.float64),
         }
 
 
@@ -137,6 +147,27 @@ def _greedy_match(iou: np.ndarray, threshold: float) -> tuple[np.ndarray, np.nda
             match[i] = j
             miou[i] = row[j]
     return match, miou
+
+
+def _truth_sizes(gt_boxes: np.ndarray, gt_masks: Any, n: int) -> np.ndarray:
+    """Square root of each truth's pixel area: its mask where given, else its box."""
+    if n == 0:
+        return np.zeros(0)
+    if gt_masks is not None and len(gt_masks) == n:
+        area = np.asarray(gt_masks, bool).reshape(n, -1).sum(1).astype(np.float64)
+    else:
+        b = np.asarray(gt_boxes, np.float64).reshape(n, 4)
+        area = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
+    return np.sqrt(area)
+
+
+def _size_bands() -> list[tuple[str, float, float]]:
+    """``("<10", 0, 10), ("10-20", 10, 20), …, (">=40", 40, inf)`` from the edges."""
+    e = SIZE_EDGES_PX
+    bands = [(f"<{e[0]:g}", 0.0, e[0])]
+    bands += [(f"{lo:g}-{hi:g}", lo, hi) for lo, hi in pairwise(e)]
+    bands.append((f">={e[-1]:g}", e[-1], float("inf")))
+    return bands
 
 
 class _Evaluator:
@@ -213,6 +244,7 @@ class _Evaluator:
         s.gt_match_label.extend(int(v) for v in gt_plabel)
         vis = np.full(len(gt), -1.0) if gt_visible is None else np.asarray(gt_visible, float)
         s.gt_visible.extend(float(v) for v in vis)
+        s.gt_size.extend(float(v) for v in _truth_sizes(gt_boxes, gt_masks, len(gt)))
 
     def add_sample(self, pred: RawPredictions, sample: Sample) -> None:
         """Record one image given as a loaded dataset :class:`Sample`."""
@@ -268,6 +300,21 @@ class _Evaluator:
             "n_true": c["n_true"],
             "n_matched": c["tp"],
         }
+
+    def _by_size(self, a: dict[str, np.ndarray], t: float, sel: np.ndarray | None = None) -> dict:
+        """Recall (any label, and with the right label) per size band of the truths."""
+        base = np.ones(len(a["gt_label"]), bool) if sel is None else sel
+        out = {}
+        for name, lo, hi in _size_bands():
+            band = base & (a["gt_size"] >= lo) & (a["gt_size"] < hi)
+            found = band & (a["gt_match_score"] >= t)
+            right = found & (a["gt_match_label"] == a["gt_label"])
+            out[name] = {
+                "n_true": int(band.sum()),
+                "recall": _ratio(int(found.sum()), int(band.sum())),
+                "recall_right_label": _ratio(int(right.sum()), int(band.sum())),
+            }
+        return out
 
     def _class_counts(self, a: dict[str, np.ndarray], t: float, k: int) -> dict[str, int]:
         sel = a["score"] >= t
@@ -350,6 +397,7 @@ class OcclusionEvaluator(_Evaluator):
             "images": self.num_images,
             **summary,
             "per_class": per_class,
+            "by_size": self._by_size(a, threshold),
             "score_units_no_true_class": self._false_positives(threshold),
         }
 
@@ -392,6 +440,7 @@ class DetectionEvaluator(_Evaluator):
             **summary,
             "per_class": per_class,
             "by_view": by_view,
+            "by_size": self._by_size(a, threshold),
             "visibility": self._visibility(a, threshold),
             "score_units_no_true_class": self._false_positives(threshold),
         }
@@ -421,11 +470,25 @@ class DetectionEvaluator(_Evaluator):
             for v in ("aerial", "ground", "unknown")
             if (known & (a["gt_view"] == v)).any()
         }
+        visible = known & (vis >= VISIBLE_MIN_FRACTION)
+        by_size = {
+            name: self._by_size(a, t, visible & (a["gt_label"] == k))
+            for k, name in enumerate(self.class_names)
+        }
+        by_view_size = {
+            v: {
+                name: self._by_size(a, t, visible & (a["gt_label"] == k) & (a["gt_view"] == v))
+                for k, name in enumerate(self.class_names)
+            }
+            for v in by_view
+        }
         return {
             "min_fraction": VISIBLE_MIN_FRACTION,
             "n_unknown": int((~known).sum()),
             "per_class": table(known),
             "by_view": by_view,
+            "by_size": by_size,
+            "by_view_size": by_view_size,
         }
 
 

@@ -85,6 +85,11 @@ def _text(r: dict[str, Any]) -> str:
                 f"  {name} ≥ {share} visible: recall {_f(row['recall'])} of {row['n_true']}"
                 + (f" ({per_view})" if per_view else "")
             )
+    if r.get("by_size"):
+        bands = ", ".join(
+            f"{b} {_f(row['recall']).strip()} of {row['n_true']}" for b, row in r["by_size"].items()
+        )
+        lines.append(f"  recall by size (√area px): {bands}")
     lines.append(
         f"  best joint F1 {r['best_joint_f1']:.3f} at conf {r['best_joint_f1_threshold']:.3f}"
     )

@@ -54,6 +54,7 @@ def _eval_summary(report: dict[str, Any]) -> dict[str, Any]:
         "n_predictions",
         "per_class",
         "by_view",
+        "by_size",
         "visibility",
         "data",
     )

@@ -185,3 +185,47 @@ def test_person_recall_counts_only_people_at_least_30_percent_visible() -> None:
     assert v["per_class"]["person"] == {"n_true": 2, "recall": 0.5, "recall_any_label": 1.0}
     assert v["by_view"]["ground"]["person"]["n_true"] == 2 and "aerial" not in v["by_view"]
     assert ev.report(0.5)["per_class"]["person"]["recall"] == pytest.approx(1 / 3)
+
+
+def test_recall_by_size_bands_uses_mask_area_else_box_area() -> None:
+    # Occlusions: the band comes from the mask's pixel count, not its box.
+    ev = OcclusionEvaluator(("ground", "either", "both"))
+    small = box_mask(0, 0, 5, 5)  # 25 px → √ 5
+    mid = box_mask(20, 0, 35, 15)  # 225 px → √ 15
+    ring = box_mask(40, 0, 60, 40) & ~box_mask(41, 1, 59, 39)  # box 20×40, mask 116 px
+    gt = np.stack([small, mid, ring])
+    ev.add(
+        RawPredictions(
+            boxes=np.array([[20, 0, 35, 15]], float),
+            scores=np.array([0.9]),
+            probs=np.array([onehot(1)]),
+            masks=mid[None],
+        ),
+        gt_class_ids=np.array([0, 1, 2]),
+        gt_boxes=np.array([[0, 0, 5, 5], [20, 0, 35, 15], [40, 0, 60, 40]], float),
+        gt_masks=gt,
+    )
+    b = ev.report(0.5)["by_size"]
+    assert list(b) == ["<10", "10-20", "20-40", ">=40"]
+    assert b["<10"] == {"n_true": 1, "recall": 0.0, "recall_right_label": 0.0}
+    assert b["10-20"] == {"n_true": 2, "recall": 0.5, "recall_right_label": 0.5}  # mid + ring
+    assert b["20-40"]["n_true"] == 0 and b["20-40"]["recall"] is None
+
+    # Detections: box area; the visible people also get their own bands.
+    det = DetectionEvaluator(("person", "distractor"))
+    boxes = np.array([[0, 0, 4, 9], [10, 0, 40, 30], [50, 0, 52, 2]], float)  # √36, √900, √4
+    det.add(
+        RawPredictions(
+            boxes=boxes[:2], scores=np.array([0.9, 0.8]), probs=np.array([[0.9, 0.1], [0.2, 0.8]])
+        ),
+        gt_class_ids=np.array([0, 0, 0]),
+        gt_boxes=boxes,
+        view=View.AERIAL,
+        gt_visible=np.array([1.0, 1.0, 0.1]),
+    )
+    r = det.report(0.5)
+    assert r["by_size"]["<10"] == {"n_true": 2, "recall": 0.5, "recall_right_label": 0.5}
+    assert r["by_size"]["20-40"] == {"n_true": 1, "recall": 1.0, "recall_right_label": 0.0}
+    people = r["visibility"]["by_size"]["person"]
+    assert people["<10"]["n_true"] == 1 and people["<10"]["recall"] == 1.0  # the hidden one out
+    assert r["visibility"]["by_view_size"]["aerial"]["person"]["20-40"]["recall"] == 1.0
