@@ -41,7 +41,7 @@ clean:
 
 # ---------------------------------------------------------------------------------------
 # make models: simulated datasets -> training -> ONNX export -> held-out evaluation ->
-# calibration, written into perception/weights/ (see the README's Perception section).
+# calibration, written into perception/weights/ (see docs/perception.md).
 # Datasets and runs go under $(MODELS_DIR) (git-ignored). Each step is skipped when its
 # output exists, so an interrupted run continues; `make models MODELS_DIR=elsewhere` for a
 # fresh one. TRAIN_THREADS=1: on a shared 2-core machine one thread trained faster.

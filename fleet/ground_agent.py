@@ -368,7 +368,7 @@ def create_app(
     app = FastAPI(
         title="Co-GLANCE ground agent",
         version=str(API_VERSION),
-        description="GPS waypoint routes for a quadruped; see the project README, 'Ground side'.",
+        description="GPS waypoint routes for a quadruped; see docs/ground.md in the project.",
         openapi_url=f"{API_PREFIX}/openapi.json",
         docs_url=None,
         redoc_url=None,

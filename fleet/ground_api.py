@@ -7,7 +7,7 @@ back with them, and FastAPI publishes them as the OpenAPI schema at
 no booleans, no NaN/Infinity), unknown keys are refused, and every refusal names the
 field (``waypoints[3].lat_deg``).
 
-The endpoints are documented in the README ("Ground side") and in
+The endpoints are documented in docs/ground.md and in
 :func:`fleet.ground_agent.create_app`.
 """
 

@@ -77,7 +77,7 @@ _BACKENDS = {Solver.ORTOOLS: solve_ortools, Solver.PYVRP: solve_pyvrp, Solver.EX
 
 #: Re-planning default: OR-Tools local search from the warm start (the previous routes)
 #: down to a local optimum, capped at 0.25 s. On the bench's 50-node re-plans this
-#: returned in ~60 ms within 0.1 % of a 10 s run (README, Planning).
+#: returned in ~60 ms within 0.1 % of a 10 s run (docs/planning.md).
 REPLAN_PARAMS = SolveParams(metaheuristic=Metaheuristic.GREEDY_DESCENT, time_limit_s=0.25)
 
 

@@ -1,6 +1,6 @@
 """OR-Tools backend: the integer problem of :mod:`fleet.routing_costs` as a RoutingModel.
 
-Facts of ortools 9.15 this relies on (checked, see the README):
+Facts of ortools 9.15 this relies on (checked, see docs/planning.md):
 
 * ``SetAllowedVehiclesForIndex`` raises a ``TypeError`` from Python, so a task's
   allowed robots are set by restricting ``VehicleVar(index)`` to ``[-1] + allowed``

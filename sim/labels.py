@@ -69,7 +69,7 @@ SCREEN_MIN_M = 1.0
 
 
 class Rule:
-    """Names of the rules, as written in the README (stable strings for metadata)."""
+    """Names of the rules, as written in docs/world.md (stable strings for metadata)."""
 
     INTERIOR = "interior"  # rule 1
     COVER_OVER_SCREEN = "cover+screen"  # rule 2

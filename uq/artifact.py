@@ -3,7 +3,7 @@
 The file holds everything needed to use, reproduce and audit a calibration: the
 levels, the whole stage-1 curve (grid, ``n(λ)``, ``k(λ)``), the chosen operating point,
 stage 2's quantile(s), class names, sample counts, a digest of the calibration data,
-when and with which library versions it was made. The schema is in the README
+when and with which library versions it was made. The schema is in docs/uq.md
 ("Uncertainty quantification", *Artifact*).
 
 Loading re-derives what can be re-derived — ``λ̂``, ``R̂(λ̂)``, ``R̂⁺(λ̂)`` from the

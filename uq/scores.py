@@ -1,6 +1,6 @@
 """Score files: what ``coglance calibrate`` reads (softmax outputs with true labels).
 
-Two formats (documented in the README):
+Two formats (documented in docs/uq.md):
 
 * ``.npz`` with arrays ``probs`` (``n × K`` floats, rows summing to 1), ``labels``
   (``n`` integers in ``0 .. K-1``, or ``-1`` = no true class, e.g. a false-positive

@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="train the occlusion model or the person detector",
         description=(
             "Train a model from a labelled dataset (YOLO data.yaml or COCO instances; see "
-            "the README) with augmentation, validation every epoch, best/last checkpoints, "
+            "docs/perception.md) with augmentation, validation every epoch, best/last checkpoints, "
             "metrics.csv and curves.png in RUN_DIR. Interrupt with Ctrl-C and continue "
             "with --resume. The same --seed gives the same weights on CPU (same --threads)."
         ),

@@ -14,7 +14,7 @@ simulated world, by::
 with ``DIR`` = ``coglance sim dataset --frames 1600 --scenario mixed --seed 10
 --split 0.75,0.1,0.15`` (it writes ``REPORT_DIR/fitted_teachers.json``; the values
 below are those, rounded to three places). The figures they reach, on the training
-frames and on held-out scenes, are in the README (section "Teacher and distillation").
+frames and on held-out scenes, are in docs/teacher.md.
 """
 
 from __future__ import annotations

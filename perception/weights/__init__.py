@@ -1,8 +1,8 @@
 """The shipped models and calibrations: what runs when a mission names no model files.
 
 Trained by ``make models`` (datasets from ``coglance sim dataset``, ``coglance train``,
-``coglance export``, ``coglance eval``, ``coglance calibrate``; the README's Perception
-section gives the commands and the figures they produced). Files, all in this folder:
+``coglance export``, ``coglance eval``, ``coglance calibrate``; docs/perception.md gives
+the commands and the figures they produced). Files, all in this folder:
 
 ``occlusion.onnx``, ``detector.onnx``
     The onboard models (model card with class names and operating threshold in the

@@ -129,7 +129,7 @@ def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(demo) -> N
     assert any("spot" in visited.get(t, set()) for t in req_tasks), req_tasks
     # and closed it from its own frames: a certified answer (found / clear), or unresolved
     # once its looks from the closer viewpoint were used up. Which of the two is up to the
-    # detector (see the README: a certified answer came in most runs, not all).
+    # detector (see docs/mission.md: a certified answer came in most runs, not all).
     closed = [
         e
         for e in events

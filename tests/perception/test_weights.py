@@ -2,7 +2,7 @@
 they work on freshly rendered held-out frames. Nothing here trains anything.
 
 Tolerances: a handful of frames is a small sample, so the bounds sit well below the
-figures measured on the 640-frame held-out test split (README, Perception): they catch
+figures measured on the 640-frame held-out test split (docs/perception.md): they catch
 a broken, mismatched or mis-exported model, not a few points of accuracy.
 """
 

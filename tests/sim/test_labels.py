@@ -1,4 +1,4 @@
-"""The label rules on hand-built objects of every kind (README "Simulated world")."""
+"""The label rules on hand-built objects of every kind (docs/world.md)."""
 
 from __future__ import annotations
 
