@@ -35,7 +35,7 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -255,7 +255,9 @@ class MissionRunner:
         # plan state
         self.plan: Plan | None = None
         self.route: GroundRoute | None = None
-        self.visited: dict[str, set[str]] = {}
+        self.visited: dict[str, set[str]] = {}  # robot id -> tasks it has served
+        # tasks closed unresolved without a visit: time out, ground robot lost, drone home
+        self.given_up: set[str] = set()
         self.task_of_occlusion = self.know.task_of_occlusion
         self.pending_tasks: list[Task] = []
         self.pending_removed: list[str] = []
@@ -267,11 +269,14 @@ class MissionRunner:
         self._survey_frames: list[Frame] = []
 
     # ------------------------------------------------------------------ bookkeeping
+    def _done_tasks(self) -> set[str]:
+        """Tasks no longer open: served by a robot, or given up."""
+        return set(self.given_up).union(*self.visited.values())
+
     def _situation(self, **kw: Any) -> Situation:
         open_tasks = 0
         if self.plan is not None:
-            done = set().union(*self.visited.values()) if self.visited else set()
-            open_tasks = len(self.plan.served - done)
+            open_tasks = len(self.plan.served - self._done_tasks())
         base = dict(
             drone_healthy=self.watch.pose is not None,
             ground_reachable=self.ground_status is not None,
@@ -293,7 +298,7 @@ class MissionRunner:
     def _status(self, note: str = "") -> None:
         if self.on_status is None:
             return
-        done = set().union(*self.visited.values()) if self.visited else set()
+        done = self._done_tasks()
         served = self.plan.served if self.plan else frozenset()
         gs = self.ground_status
         self.on_status(
@@ -584,20 +589,8 @@ class MissionRunner:
             self.know.certification_event(oid)
         reqs = [r.request_id for r in self.ledger.open_requests()]
         tasks = self.know.tasks_for(oids, reqs)
-        t0 = time.perf_counter()
-        problem = Problem(
-            tasks=tuple(tasks),
-            robots=tuple(self._robots()),
-            site=self.site,
-            objective=Objective(makespan_weight_per_s=self.params.makespan_weight_per_s),
-        )
-        # planning runs off the event loop so telemetry keeps flowing meanwhile
-        plan = await asyncio.to_thread(
-            solve,
-            problem,
-            SolveParams(seed=self.params.seed, time_limit_s=self.params.solve_time_limit_s),
-        )
-        self._record_plan(plan, latency_s=time.perf_counter() - t0)
+        plan, latency_s = await self._solve_fresh(tasks, tuple(self._robots()))
+        self._record_plan(plan, latency_s=latency_s)
         self._fire(Trigger.PLANNED, self._situation(tasks_planned=len(plan.served)))
         if self.machine.state is State.RETURN:
             return
@@ -757,7 +750,7 @@ class MissionRunner:
     def _open_tasks(self) -> set[str]:
         if self.plan is None:
             return set()
-        done = set().union(*self.visited.values()) if self.visited else set()
+        done = self._done_tasks()
         return set(self.plan.served) - done
 
     async def _execute(self) -> None:
@@ -831,7 +824,7 @@ class MissionRunner:
         keep, lost = self._hand_over(RobotKind.GROUND)
         self.pending_removed.clear()
         plan, latency_s = await self._solve_alone(keep, RobotKind.GROUND, self.ugv.robot_id)
-        self.visited.setdefault("drone_home", set()).update(lost)
+        self.given_up.update(lost)
         self._record_plan(plan, latency_s=latency_s)
         self.events.emit("drone_home", unresolved=lost, ground_takes=[t.task_id for t in keep])
         await self._dispatch(plan, first=False)
@@ -841,7 +834,7 @@ class MissionRunner:
         """Open tasks when only robots of ``kind`` are left: the ones they can serve, and
         the ids of the rest, which are reported unresolved. Pending tasks are taken in."""
         assert self.plan is not None
-        done = set().union(*self.visited.values()) if self.visited else set()
+        done = self._done_tasks()
         open_tasks = [
             t for t in (*self.plan.problem.tasks, *self.pending_tasks) if t.task_id not in done
         ]
@@ -861,20 +854,32 @@ class MissionRunner:
         assert self.plan is not None
         current = self._current_task(robot_id)
         committed = {robot_id: current} if current in {t.task_id for t in tasks} else {}
+        robots = tuple(r for r in self._robots() if r.kind is kind)
+        plan, latency_s = await self._solve_fresh(tasks, robots, committed)
+        return replace(plan, revision=self.plan.revision + 1), latency_s
+
+    async def _solve_fresh(
+        self,
+        tasks: Sequence[Task],
+        robots: tuple[Robot, ...],
+        committed: dict[str, str] | None = None,
+    ) -> tuple[Plan, float]:
+        """Solve ``tasks`` for ``robots`` from scratch; the plan and the solve's latency.
+        Planning runs off the event loop so telemetry keeps flowing meanwhile."""
         t0 = time.perf_counter()
         problem = Problem(
             tasks=tuple(tasks),
-            robots=tuple(r for r in self._robots() if r.kind is kind),
+            robots=robots,
             site=self.site,
             objective=Objective(makespan_weight_per_s=self.params.makespan_weight_per_s),
-            committed=committed,
+            committed=committed or {},
         )
         plan = await asyncio.to_thread(
             solve,
             problem,
             SolveParams(seed=self.params.seed, time_limit_s=self.params.solve_time_limit_s),
         )
-        return replace(plan, revision=self.plan.revision + 1), time.perf_counter() - t0
+        return plan, time.perf_counter() - t0
 
     def _drone_budget_spent(self) -> bool:
         """The drone has flown its endurance less the reserve kept for the return."""
@@ -887,7 +892,7 @@ class MissionRunner:
         """Return with what is left: open tasks and requests are reported unresolved."""
         for tid in sorted(self._open_tasks()):
             self.summary.unresolved_tasks.append(tid)
-        self.visited.setdefault("timeout", set()).update(self._open_tasks())
+        self.given_up.update(self._open_tasks())
         for r in self.ledger.open_requests():
             r.status = RequestStatus.UNRESOLVED
         self.pending_tasks.clear()
@@ -1195,7 +1200,7 @@ class MissionRunner:
         trim = self._drone_trim(self._current_task(self.uav.robot_id))
         plan, latency_s = await self._solve_alone(keep, RobotKind.AERIAL, self.uav.robot_id)
         self.visited = {self.uav.robot_id: set(self.visited.get(self.uav.robot_id, set()))}
-        self.visited.setdefault("lost", set()).update(lost)
+        self.given_up.update(lost)
         self._record_plan(plan, latency_s=latency_s)
         self.events.emit("degraded", unresolved=lost, drone_takes=[t.task_id for t in keep])
         await self._dispatch(plan, first=False, trim=trim)
