@@ -45,7 +45,7 @@ from typing import Any
 from coglance.errors import CoGlanceError, PerceptionError
 from perception.types import CameraIntrinsics, CameraPose, View
 
-__all__ = ["FrameMetadata", "TargetMeta", "parse_metadata", "read_metadata"]
+__all__ = ["FrameMetadata", "TargetMeta", "find_metadata", "parse_metadata", "read_metadata"]
 
 _VIEW_WORDS = {
     View.AERIAL: ("aerial", "air", "drone", "uav", "uas", "multicopter"),
@@ -333,3 +333,21 @@ def _targets(doc: Mapping[str, Any]) -> tuple[TargetMeta, ...] | None:
             )
         )
     return tuple(out)
+
+
+def find_metadata(root: Path, split: str, image: Path, extra_dir: str | None) -> Path | None:
+    """The per-frame metadata JSON of an image, if there is one: the first file found
+    at ``<d>/<split>/<stem>.json`` or ``<d>/<stem>.json`` for ``d`` in ``extra_dir``,
+    ``metadata``, ``meta`` (relative to ``root`` unless absolute), else beside the image
+    (``<stem>.json``)."""
+    stem = image.stem
+    dirs = [d for d in (extra_dir, "metadata", "meta") if d]
+    candidates = []
+    for d in dirs:
+        base = Path(d) if Path(d).is_absolute() else root / d
+        candidates += [base / split / f"{stem}.json", base / f"{stem}.json"]
+    candidates.append(image.with_suffix(".json"))
+    for c in candidates:
+        if c.is_file():
+            return c
+    return None

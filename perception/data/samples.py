@@ -20,7 +20,8 @@ import cv2
 import numpy as np
 
 from coglance.errors import PerceptionError
-from perception.data.metadata import FrameMetadata
+from perception.data.metadata import FrameMetadata, read_metadata
+from perception.data.rle import rle_decode
 from perception.decode import box_iou
 
 __all__ = [
@@ -197,8 +198,6 @@ class LabelledImage:
     def load(self, *, with_masks: bool = True, with_meta: bool = True) -> Sample:
         """Read the image (and, with ``with_meta``, its metadata) and convert annotations
         to pixels."""
-        from perception.data.coco import rle_decode
-        from perception.data.metadata import read_metadata
 
         img = load_image_bgr(self.image_path)
         h, w = img.shape[:2]

@@ -37,9 +37,10 @@ import numpy as np
 import yaml
 
 from coglance.errors import PerceptionError
+from perception.data.metadata import find_metadata
 from perception.data.samples import Annotation, LabelledImage, LabelledSet
 
-__all__ = ["IMAGE_SUFFIXES", "find_metadata", "label_path_for", "read_yolo_split", "read_yolo_yaml"]
+__all__ = ["IMAGE_SUFFIXES", "label_path_for", "read_yolo_split", "read_yolo_yaml"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -105,21 +106,6 @@ def _list_images(root: Path, entry: Any, yaml_path: Path, split: str) -> list[Pa
                 f"{yaml_path}: {split}: {p} is neither an image folder nor a .txt image list"
             )
     return out
-
-
-def find_metadata(root: Path, split: str, image: Path, extra_dir: str | None) -> Path | None:
-    """The per-frame metadata JSON of an image, if there is one (see the module doc)."""
-    stem = image.stem
-    dirs = [d for d in (extra_dir, "metadata", "meta") if d]
-    candidates = []
-    for d in dirs:
-        base = Path(d) if Path(d).is_absolute() else root / d
-        candidates += [base / split / f"{stem}.json", base / f"{stem}.json"]
-    candidates.append(image.with_suffix(".json"))
-    for c in candidates:
-        if c.is_file():
-            return c
-    return None
 
 
 def _parse_label_file(path: Path, n_classes: int) -> list[Annotation]:

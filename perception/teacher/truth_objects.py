@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.data.coco import rle_decode, rle_encode
+from perception.data.rle import rle_decode, rle_encode
 from perception.data.samples import Sample
 from perception.decode import mask_iou
 from perception.teacher.errors import TeacherError

@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.data.coco import rle_encode
+from perception.data.rle import rle_encode
 from perception.data.samples import rasterise_polygons
 
 OCCLUSION_NAMES = ("ground", "either", "both")

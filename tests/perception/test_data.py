@@ -11,7 +11,7 @@ import pytest
 
 from coglance.errors import PerceptionError
 from perception.data import Task, open_dataset, parse_metadata, read_metadata, resolve_dataset
-from perception.data.coco import rle_decode, rle_encode
+from perception.data.rle import rle_decode, rle_encode
 from perception.data.samples import rasterise_polygons
 from perception.types import View
 from tests.perception.synthetic import write_dataset
