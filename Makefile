@@ -48,8 +48,8 @@ clean:
 MODELS_DIR    ?= runs/models
 WEIGHTS       ?= perception/weights
 TRAIN_THREADS ?= 1
-OCC_EPOCHS    ?= 12
-DET_EPOCHS    ?= 12
+OCC_EPOCHS    ?= 60
+DET_EPOCHS    ?= 52
 OCC_ARCH      ?= nano
 DET_ARCH      ?= nano-s4
 OCC_FLAGS     ?=
