@@ -258,6 +258,9 @@ class MissionRunner:
         self.visited: dict[str, set[str]] = {}  # robot id -> tasks it has served
         # tasks closed unresolved without a visit: time out, ground robot lost, drone home
         self.given_up: set[str] = set()
+        # every task any plan held, by id: a route pushed before a re-plan dropped a task
+        # can still report passing it
+        self._tasks_seen: dict[str, Task] = {}
         self.task_of_occlusion = self.know.task_of_occlusion
         self.pending_tasks: list[Task] = []
         self.pending_removed: list[str] = []
@@ -604,6 +607,7 @@ class MissionRunner:
 
     def _record_plan(self, plan: Plan, *, latency_s: float) -> None:
         self.plan = plan
+        self._tasks_seen.update((t.task_id, t) for t in plan.problem.tasks)
         self.summary.plans.append(plan)
         self.summary.plan_latency_ms.append(latency_s * 1e3)
         for r in plan.routes:
@@ -902,7 +906,8 @@ class MissionRunner:
         if task_id in self.visited.setdefault(robot_id, set()):
             return
         self.visited[robot_id].add(task_id)
-        reason = self.plan.problem.task(task_id).reason if self.plan else ""
+        task = self._tasks_seen.get(task_id)
+        reason = task.reason if task is not None else ""
         self.summary.visits.append(
             Visit(task_id=task_id, robot_id=robot_id, time_s=self.clock(), reason=reason)
         )

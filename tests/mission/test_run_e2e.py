@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +28,12 @@ SPEEDUP = 25.0
 SPEC = MISSIONS / "construction-site"
 
 
-def _run(tmp_path: Path, hook: Any = None, **params: Any) -> tuple[Any, list[dict[str, Any]]]:
+def _run(
+    tmp_path: Path, hook: Any = None, people_per_ha: float | None = None, **params: Any
+) -> tuple[Any, list[dict[str, Any]]]:
     spec = load_mission(SPEC)
+    if people_per_ha is not None:  # the same site and seed, more people hidden in it
+        spec = replace(spec, world=replace(spec.world, people_per_ha=people_per_ha))
     opts = RunOptions(
         system=System.COGLANCE,
         speedup=SPEEDUP,
@@ -113,8 +118,16 @@ def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
     assert checked["ground"] >= 1 and checked["both"] >= 1, checked
 
 
-def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(demo) -> None:
-    res, events = demo
+@pytest.fixture(scope="module")
+def crowded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, list[dict[str, Any]]]:
+    """The demo site with three times the people: with the shipped models the demo's
+    8/ha give one or two uncertain aerial sightings a run, and now and then the drone
+    itself settles them from a later frame before the quadruped gets there."""
+    return _run(tmp_path_factory.mktemp("crowded"), people_per_ha=24.0)
+
+
+def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(crowded) -> None:
+    res, events = crowded
     raised = {e["ref"] for e in events if e["type"] == "request" and e.get("view") == "aerial"}
     assert raised, "no active-perception request was raised"
     # the quadruped was sent: a request task in its route, visited by it
