@@ -19,7 +19,7 @@ import pytest
 from mission.events import read_events
 from mission.runner import RunParams
 from mission.session import RunOptions, System, run_mission
-from mission.spec import load_mission
+from mission.spec import AerialRobotSpec, load_mission
 from tests.conftest import MISSIONS
 
 pytestmark = pytest.mark.slow
@@ -29,11 +29,21 @@ SPEC = MISSIONS / "construction-site"
 
 
 def _run(
-    tmp_path: Path, hook: Any = None, people_per_ha: float | None = None, **params: Any
+    tmp_path: Path,
+    hook: Any = None,
+    people_per_ha: float | None = None,
+    drone_endurance_s: float | None = None,
+    **params: Any,
 ) -> tuple[Any, list[dict[str, Any]]]:
     spec = load_mission(SPEC)
     if people_per_ha is not None:  # the same site and seed, more people hidden in it
         spec = replace(spec, world=replace(spec.world, people_per_ha=people_per_ha))
+    if drone_endurance_s is not None:
+        robots = tuple(
+            replace(r, endurance_s=drone_endurance_s) if isinstance(r, AerialRobotSpec) else r
+            for r in spec.robots
+        )
+        spec = replace(spec, robots=robots)
     opts = RunOptions(
         system=System.COGLANCE,
         speedup=SPEEDUP,
@@ -154,11 +164,13 @@ def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(crowded) -
     assert all(statuses[e["ref"]] in ("found", "clear", "unresolved") for e in closed)
 
 
-def test_a_spent_drone_goes_home_and_the_ground_robot_carries_on(demo) -> None:
-    _res, events = demo
+def test_a_spent_drone_goes_home_and_the_ground_robot_carries_on(tmp_path) -> None:
+    # 700 s of endurance (the demo's 1200 s outlast its work with the shipped models):
+    # spent, less the 25 % reserve, about 5 minutes into the sweeps
+    res, events = _run(tmp_path, drone_endurance_s=700.0)
+    assert res.data["final_state"] == "complete", res.data["reason"]
     spent = [e for e in events if e["type"] == "budget_spent"]
-    if not spent:
-        pytest.skip("the drone finished its work within its endurance in this run")
+    assert spent, "the drone was not sent home on its endurance"
     t = spent[0]["t_s"]
     assert spent[0]["flown_s"] >= 0.75 * spent[0]["endurance_s"] - 1.0
     rtl = [e for e in events if e["type"] == "command" and e.get("command") == "return_to_launch"]
