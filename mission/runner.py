@@ -35,7 +35,7 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -258,9 +258,6 @@ class MissionRunner:
         self.visited: dict[str, set[str]] = {}  # robot id -> tasks it has served
         # tasks closed unresolved without a visit: time out, ground robot lost, drone home
         self.given_up: set[str] = set()
-        # every task any plan held, by id: a route pushed before a re-plan dropped a task
-        # can still report passing it
-        self._tasks_seen: dict[str, Task] = {}
         self.task_of_occlusion = self.know.task_of_occlusion
         self.pending_tasks: list[Task] = []
         self.pending_removed: list[str] = []
@@ -272,6 +269,21 @@ class MissionRunner:
         self._survey_frames: list[Frame] = []
 
     # ------------------------------------------------------------------ bookkeeping
+    def _report_unresolved(self, task_ids: Iterable[str]) -> None:
+        """List tasks as unresolved in the summary (each once)."""
+        for tid in task_ids:
+            if tid not in self.summary.unresolved_tasks:
+                self.summary.unresolved_tasks.append(tid)
+
+    def _task_reason(self, task_id: str) -> str:
+        """Why a task exists, from the newest plan that held it: a route pushed before a
+        re-plan dropped the task can still report passing it."""
+        for plan in reversed(self.summary.plans):
+            for t in plan.problem.tasks:
+                if t.task_id == task_id:
+                    return t.reason
+        return ""
+
     def _done_tasks(self) -> set[str]:
         """Tasks no longer open: served by a robot, or given up."""
         return set(self.given_up).union(*self.visited.values())
@@ -607,7 +619,6 @@ class MissionRunner:
 
     def _record_plan(self, plan: Plan, *, latency_s: float) -> None:
         self.plan = plan
-        self._tasks_seen.update((t.task_id, t) for t in plan.problem.tasks)
         self.summary.plans.append(plan)
         self.summary.plan_latency_ms.append(latency_s * 1e3)
         for r in plan.routes:
@@ -633,9 +644,7 @@ class MissionRunner:
                 "moved": [[m.task_id, m.from_robot, m.to_robot] for m in plan.diff.moved],
             },
         )
-        for u in plan.unserved:
-            if u.task_id not in self.summary.unresolved_tasks:
-                self.summary.unresolved_tasks.append(u.task_id)
+        self._report_unresolved(u.task_id for u in plan.unserved)
 
     def _sweep_options(self) -> SweepOptions:
         return SweepOptions(
@@ -845,9 +854,7 @@ class MissionRunner:
         keep = [t for t in open_tasks if kind in t.allowed_kinds]
         lost = [t.task_id for t in open_tasks if kind not in t.allowed_kinds]
         self.pending_tasks.clear()
-        for tid in lost:
-            if tid not in self.summary.unresolved_tasks:
-                self.summary.unresolved_tasks.append(tid)
+        self._report_unresolved(lost)
         return keep, lost
 
     async def _solve_alone(
@@ -894,9 +901,9 @@ class MissionRunner:
 
     def _leave_the_rest(self) -> None:
         """Return with what is left: open tasks and requests are reported unresolved."""
-        for tid in sorted(self._open_tasks()):
-            self.summary.unresolved_tasks.append(tid)
-        self.given_up.update(self._open_tasks())
+        open_tasks = self._open_tasks()
+        self._report_unresolved(sorted(open_tasks))
+        self.given_up.update(open_tasks)
         for r in self.ledger.open_requests():
             r.status = RequestStatus.UNRESOLVED
         self.pending_tasks.clear()
@@ -906,8 +913,7 @@ class MissionRunner:
         if task_id in self.visited.setdefault(robot_id, set()):
             return
         self.visited[robot_id].add(task_id)
-        task = self._tasks_seen.get(task_id)
-        reason = task.reason if task is not None else ""
+        reason = self._task_reason(task_id)
         self.summary.visits.append(
             Visit(task_id=task_id, robot_id=robot_id, time_s=self.clock(), reason=reason)
         )
@@ -1155,10 +1161,9 @@ class MissionRunner:
         t0 = time.perf_counter()
         new = list(self.pending_tasks)
         if self.drone_home:  # the drone's halves of new tasks: nobody left to serve them
-            for t in new:
-                lost = RobotKind.GROUND not in t.allowed_kinds
-                if lost and t.task_id not in self.summary.unresolved_tasks:
-                    self.summary.unresolved_tasks.append(t.task_id)
+            self._report_unresolved(
+                t.task_id for t in new if RobotKind.GROUND not in t.allowed_kinds
+            )
             new = [t for t in new if RobotKind.GROUND in t.allowed_kinds]
         removed = [
             t for t in self.pending_removed if t in {x.task_id for x in self.plan.problem.tasks}
