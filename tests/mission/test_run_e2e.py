@@ -140,7 +140,7 @@ def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(crowded) -
     res, events = crowded
     raised = {e["ref"] for e in events if e["type"] == "request" and e.get("view") == "aerial"}
     assert raised, "no active-perception request was raised"
-    # the quadruped was sent: a request task in its route, visited by it
+    # the quadruped was sent: a request task in its route
     req_tasks = {
         tid
         for p in events
@@ -148,8 +148,8 @@ def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(crowded) -
         for tid in p["routes"].get("spot", [])
         if tid.startswith("req-")
     }
+    assert req_tasks, "no request task was planned for the quadruped"
     visited = visits_by_task(events)
-    assert any("spot" in visited.get(t, set()) for t in req_tasks), req_tasks
     # and closed it from its own frames: a certified answer (found / clear), or unresolved
     # once its looks from the closer viewpoint were used up. Which of the two is up to the
     # detector (see docs/mission.md: a certified answer came in most runs, not all).
@@ -160,6 +160,10 @@ def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(crowded) -
     ]
     assert closed, "no request was closed by the ground robot"
     assert all(str(e["detail"]).startswith(("found", "clear", "unresolved after")) for e in closed)
+    # a certified answer may come from a frame on the way; giving up needs its visits
+    for e in closed:
+        if str(e["detail"]).startswith("unresolved after"):
+            assert "spot" in visited.get(f"req-{e['ref']}", set()), e
     statuses = {r["id"]: r["status"] for r in res.data["requests"]}
     assert all(statuses[e["ref"]] in ("found", "clear", "unresolved") for e in closed)
 
