@@ -41,7 +41,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from coglance.errors import CoGlanceError, LinkError, PlanningError
+from coglance.errors import CoGlanceError, LinkError, PlanningError, UploadRejected
 from fleet.drone_types import DroneLink, FlightMode, LandedState, MissionStatus
 from fleet.ground import GroundRoute, WaypointKind, ground_route
 from fleet.ground_api import RobotState
@@ -255,6 +255,10 @@ class MissionRunner:
         # plan state
         self.plan: Plan | None = None
         self.route: GroundRoute | None = None
+        #: A planned ground route whose push failed on the link: pushed again on recovery.
+        self.unpushed_route: RobotRoute | None = None
+        #: Mission seconds at which the time limit ended the execution, if it did.
+        self.timed_out_s: float | None = None
         self.visited: dict[str, set[str]] = {}  # robot id -> tasks it has served
         # tasks closed unresolved without a visit: time out, ground robot lost, drone home
         self.given_up: set[str] = set()
@@ -347,6 +351,12 @@ class MissionRunner:
                 await self._execute()
             await self._return_home()
             reason = "mission complete"
+            if self.timed_out_s is not None:
+                reason = (
+                    f"mission time limit reached after {self.timed_out_s:.0f} s "
+                    f"(max_mission_s={self.params.max_mission_s:.0f}); what was left is "
+                    "reported unresolved"
+                )
         except Abort as exc:
             reason = exc.reason
             await self._abort(exc.trigger, exc.reason)
@@ -738,10 +748,28 @@ class MissionRunner:
         route = ground_route(groute_rr, self.spec.frame, route_id=f"{self.ugv.robot_id}-route")
         try:
             res = await self.ground.push_route(route, start_index=0)
+        except UploadRejected as exc:
+            # The agent answered and refused: pushing it again would be refused again.
+            # Its tasks are reported unresolved rather than waited for.
+            self.unpushed_route = None
+            refused = sorted(set(groute_rr.task_ids) - self._done_tasks())
+            self.events.emit(
+                "route_push",
+                robot=self.ugv.robot_id,
+                ok=False,
+                refused=True,
+                error=str(exc),
+                unresolved=refused,
+            )
+            self._report_unresolved(refused)
+            self.given_up.update(refused)
+            return
         except LinkError as exc:
             self.events.emit("route_push", robot=self.ugv.robot_id, ok=False, error=str(exc))
+            self.unpushed_route = groute_rr
             self._ground_failed()
             return
+        self.unpushed_route = None
         self.route = route
         self.summary.ground_routes.append(route)
         self.events.emit(
@@ -806,7 +834,8 @@ class MissionRunner:
                 self._fire(Trigger.WORK_DONE)
                 return
             if self.clock() - start_s > self.params.max_mission_s:
-                self.events.emit("timeout", mission_s=round(self.clock() - start_s, 1))
+                self.timed_out_s = self.clock() - start_s
+                self.events.emit("timeout", mission_s=round(self.timed_out_s, 1))
                 self._leave_the_rest()
                 return
             if changed:
@@ -867,7 +896,11 @@ class MissionRunner:
         committed = {robot_id: current} if current in {t.task_id for t in tasks} else {}
         robots = tuple(r for r in self._robots() if r.kind is kind)
         plan, latency_s = await self._solve_fresh(tasks, robots, committed)
-        return replace(plan, revision=self.plan.revision + 1), latency_s
+        # one revision up, its routes too: the ground agent refuses a route revision
+        # older than the one it runs (409 stale_revision)
+        rev = self.plan.revision + 1
+        routes = tuple(replace(r, revision=rev) for r in plan.routes)
+        return replace(plan, revision=rev, routes=routes), latency_s
 
     async def _solve_fresh(
         self,
@@ -1018,6 +1051,9 @@ class MissionRunner:
             self.events.emit("link", robot=self.ugv.robot_id, healthy=True, recovered=True)
             self.ground_fail_since = None
         self.ground_status = st
+        if self.unpushed_route is not None:
+            await self._push_ground(self.unpushed_route)
+            return True
         if st.e_m is not None and st.n_m is not None:
             tr = self.summary.ground_track
             if not tr or math.dist(tr[-1][1:], (st.e_m, st.n_m)) > 0.3:

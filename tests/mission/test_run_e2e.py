@@ -179,9 +179,20 @@ def test_a_spent_drone_goes_home_and_the_ground_robot_carries_on(tmp_path) -> No
     assert spent[0]["flown_s"] >= 0.75 * spent[0]["endurance_s"] - 1.0
     rtl = [e for e in events if e["type"] == "command" and e.get("command") == "return_to_launch"]
     assert rtl and rtl[0]["t_s"] >= t
-    assert any(e["type"] == "drone_home" for e in events)
+    home = [e for e in events if e["type"] == "drone_home"]
+    assert home
     assert not [e for e in events if e["type"] == "visit" and e["robot"] == "uav" and e["t_s"] > t]
     assert [e for e in events if e["type"] == "visit" and e["robot"] == "spot" and e["t_s"] > t]
+    # the hand-over plan reached the quadruped (a newer route revision, not refused) and
+    # the run ended on its work, not on the mission time limit
+    pushes = [e for e in events if e["type"] == "route_push"]
+    assert all(e["ok"] for e in pushes), [e.get("error") for e in pushes if not e["ok"]]
+    if home[0]["ground_takes"]:
+        after = [e for e in pushes if e["t_s"] >= home[0]["t_s"]]
+        before = [e for e in pushes if e["t_s"] < home[0]["t_s"]]
+        assert after and (not before or after[0]["revision"] > before[-1]["revision"])
+    assert not [e for e in events if e["type"] == "timeout"]
+    assert "time limit" not in res.data["reason"]
 
 
 def test_an_in_flight_replan_continued_from_the_intended_item(demo) -> None:
