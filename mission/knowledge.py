@@ -73,7 +73,7 @@ class Knowledge:
         new_requests: list[str] = []
         for s in res.sightings:
             for ev in self.ledger.observe(s):
-                if ev.kind in ("find", "request", "resolved", "uncertain"):
+                if ev.kind in ("find", "request", "resolved", "uncertain", "imprecise"):
                     self.events.emit(
                         ev.kind if ev.kind != "resolved" else "request_resolved",
                         ref=ev.ref,

@@ -70,6 +70,12 @@ class Pipeline:
         Certifiers for the platform label and the detector's classes.
     occlusions_from_ground
         Also run the (aerial-trained) occlusion source on ground frames.
+    box_edge_error_px
+        How many pixels a detection box's bottom edge is taken to be off. Times the
+        detection's metres per pixel it is the sighting's ``position_error_m``, which the
+        sighting ledger gates on. 2 px: on the held-out detector split the measured ground
+        error of person detections is about 1–2 px of that sensitivity (median), more where
+        feet are hidden (docs/mission.md, "Where a sighting is").
     """
 
     occlusions: OcclusionSource | None
@@ -77,7 +83,12 @@ class Pipeline:
     allocation: Certifier
     detection: Certifier
     occlusions_from_ground: bool = False
+    box_edge_error_px: float = 2.0
     frames: int = field(default=0, init=False)
+
+    def __post_init__(self) -> None:
+        if not self.box_edge_error_px >= 0.0:
+            raise ValueError(f"box_edge_error_px must be >= 0 pixels, got {self.box_edge_error_px}")
 
     def process(self, frame: Frame, *, robot_id: str, time_s: float) -> FrameResult:
         if frame.pose is None or frame.intrinsics is None:
@@ -119,6 +130,7 @@ class Pipeline:
             for d in dets:
                 if d.ground_point_enu is None:
                     continue
+                mpp = 0.0 if d.ground_m_per_px is None else d.ground_m_per_px
                 sights.append(
                     SightingObservation(
                         point_en=(float(d.ground_point_enu[0]), float(d.ground_point_enu[1])),
@@ -128,6 +140,7 @@ class Pipeline:
                         frame_id=fid,
                         time_s=time_s,
                         camera_en=cam_en,
+                        position_error_m=mpp * self.box_edge_error_px,
                     )
                 )
         t2 = time.perf_counter()

@@ -79,6 +79,20 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
             }
             for f in runner.ledger.finds.values()
         ],
+        "imprecise_sightings": [
+            {
+                "robot": o.robot_id,
+                "view": o.view,
+                "point_en": [round(c, 2) for c in o.point_en],
+                "distance_m": round(o.distance_m, 1),
+                "position_error_m": round(o.position_error_m, 1)
+                if o.position_error_m != float("inf")
+                else None,
+                "label": o.decision.label,
+                "set": list(o.decision.prediction_set),
+            }
+            for o in runner.ledger.imprecise
+        ],
         "requests": [
             {
                 "id": r.request_id,
@@ -263,6 +277,10 @@ def write_report(
             ["plan revisions", data["plan_revisions"]],
             ["visits", ", ".join(f"{k} {v}" for k, v in data["visits"].items())],
             ["certified people", len(data["finds"])],
+            [
+                "sightings too far to place (imprecise; not acted on)",
+                len(data["imprecise_sightings"]),
+            ],
             ["active-perception requests", len(reqs)],
             [
                 "… resolved (found / clear / unresolved / open)",

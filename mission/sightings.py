@@ -9,7 +9,11 @@ detection certifier, goes through :meth:`SightingLedger.observe`:
   ``person``) raises an active-perception request — the ground robot is sent for a
   closer look — unless a find or an open request already covers that spot;
 * a *certified* non-person seen by the ground robot near an open request resolves it
-  as clear ("certified post", …).
+  as clear ("certified post", …);
+* a sighting whose ground point is not known to within ``max_position_error_m`` (a far
+  person seen from the ground robot's low camera: metres per pixel of box edge) is
+  recorded as *imprecise* and changes nothing: a find or a request there would be in
+  the wrong place, and it cannot settle a request it may not be near.
 
 When the ground robot has stood at a request's viewpoint and nothing settled it,
 :meth:`SightingLedger.visited` counts an attempt; after ``max_attempts`` the request is
@@ -56,6 +60,9 @@ class SightingObservation:
     frame_id: str
     time_s: float
     camera_en: tuple[float, float]
+    #: How far ``point_en`` may be from where the object stands (0 = exact, inf = the
+    #: point sits at the horizon); see ``Pipeline.box_edge_error_px``.
+    position_error_m: float = 0.0
 
     @property
     def distance_m(self) -> float:
@@ -97,7 +104,8 @@ class ActiveRequest:
 @dataclass(frozen=True, kw_only=True)
 class LedgerEvent:
     """What an observation changed: ``kind`` is ``find``, ``find_seen``,
-    ``request``, ``request_seen``, ``resolved``, ``ignored``."""
+    ``request``, ``request_seen``, ``resolved``, ``uncertain``, ``imprecise``,
+    ``ignored``."""
 
     kind: str
     ref: str | None
@@ -120,6 +128,9 @@ class SightingLedger:
         uncertain detection from the ground robot is already the closer look a request
         would send it for: it raises none and is recorded as ``uncertain`` (reported),
         otherwise the robot's own doubts would keep it walking from one to the next.
+    max_position_error_m
+        Sightings with a larger ``position_error_m`` are only recorded (``imprecise``);
+        default ``merge_radius_m``: a point less sure than that could not even be merged.
     """
 
     def __init__(
@@ -129,8 +140,16 @@ class SightingLedger:
         resolve_radius_m: float = 3.0,
         max_attempts: int = 2,
         request_views: tuple[str, ...] = ("aerial",),
+        max_position_error_m: float | None = None,
     ) -> None:
         self.request_views = tuple(request_views)
+        self.max_position_error_m = (
+            merge_radius_m if max_position_error_m is None else float(max_position_error_m)
+        )
+        if not self.max_position_error_m >= 0.0:
+            raise ValueError(
+                f"max_position_error_m must be >= 0 metres, got {max_position_error_m}"
+            )
         self.merge_radius_m = merge_radius_m
         self.resolve_radius_m = resolve_radius_m
         self.max_attempts = max_attempts
@@ -138,6 +157,8 @@ class SightingLedger:
         self.requests: dict[str, ActiveRequest] = {}
         #: Abstained close-up ground detections (no request raised; reported).
         self.uncertain: list[SightingObservation] = []
+        #: Sightings whose ground point was too unsure to act on (no find, no request).
+        self.imprecise: list[SightingObservation] = []
         self._next_find = 1
         self._next_request = 1
 
@@ -177,6 +198,18 @@ class SightingLedger:
     def observe(self, obs: SightingObservation) -> list[LedgerEvent]:
         d = obs.decision
         out: list[LedgerEvent] = []
+        if not obs.position_error_m <= self.max_position_error_m:
+            self.imprecise.append(obs)
+            what = d.label if d.label is not None else f"abstained, set {list(d.prediction_set)}"
+            return [
+                LedgerEvent(
+                    kind="imprecise",
+                    ref=None,
+                    detail=f"{what} ({obs.view}) {obs.distance_m:.1f} m away: its ground point "
+                    f"is only known to ±{obs.position_error_m:.1f} m "
+                    f"(> {self.max_position_error_m:.1f} m)",
+                )
+            ]
         if d.label == PERSON:
             find = self._near_find(obs.point_en)
             if find is None:

@@ -41,6 +41,7 @@ from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from coglance.errors import PerceptionError
+from coglance.labels import PlatformLabel
 from perception.types import (
     CameraIntrinsics,
     CameraPose,
@@ -51,17 +52,28 @@ from perception.types import (
 )
 
 __all__ = [
+    "COVER_HEIGHT_M",
     "DEFAULT_MAX_RANGE_M",
     "Camera",
     "box_to_ground_point",
     "georeference_detection",
     "georeference_occlusion",
+    "ground_metres_per_pixel",
     "mask_to_footprint",
+    "occlusion_footprint",
 ]
 
 #: Rays meeting the ground farther than this (slant range, metres) are refused: at
 #: grazing angles one pixel spans many metres, so such points are not worth having.
 DEFAULT_MAX_RANGE_M = 200.0
+
+#: Height above the ground (m) at which the silhouette of an overhead cover is cast.
+#: A camera sees a canopy or a roof from above and the side, so its mask cast onto the
+#: ground lands metres behind the ground it hides (tree canopies in this simulator span
+#: about 2–5 m). With the simulator's true masks from mission-like aerial views, a
+#: tree's cast footprint overlaps its own by ≥ 0.2 (of the smaller area) in 34 % of
+#: views cast at 0 m, 76 % at 2 m, 88 % at 2.5 m, 85 % at 3 m (docs/perception.md).
+COVER_HEIGHT_M = 2.5
 
 # Mask pieces smaller than this many pixels are speckle, not part of a footprint.
 _MIN_PIECE_PX = 4.0
@@ -422,13 +434,76 @@ def box_to_ground_point(
     return camera.pixel_to_ground(u, v, ground_up_m=ground_up_m, max_range_m=max_range_m)
 
 
+def ground_metres_per_pixel(
+    box: PixelBox,
+    camera: Camera,
+    *,
+    ground_up_m: float = 0.0,
+    max_range_m: float | None = DEFAULT_MAX_RANGE_M,
+) -> float:
+    """How far the ground point of ``box`` moves per pixel its bottom edge is off.
+
+    Half the ground distance between the casts of the pixels one row above and one row
+    below the bottom centre. From the air it is centimetres; from a camera 0.5 m up it
+    grows with the square of the range (≈ R²/(h·f): about 1 m at 10 m with f = 300 px),
+    so a box edge a pixel or two off puts a far sighting metres from the person.
+
+    Returns
+    -------
+    float
+        Metres per pixel; ``inf`` when the row above does not meet the ground within
+        ``max_range_m`` (the point sits at the horizon).
+    """
+    u, v = box.bottom_centre_px
+    try:
+        pts = camera.pixels_to_ground(
+            np.array([[u, v - 1.0], [u, v + 1.0]]), ground_up_m=ground_up_m, max_range_m=max_range_m
+        )
+    except PerceptionError:
+        return math.inf
+    return float(np.hypot(*(pts[0] - pts[1]))) / 2.0
+
+
+def occlusion_footprint(
+    pred: OcclusionPrediction,
+    camera: Camera,
+    *,
+    ground_up_m: float = 0.0,
+    cover_height_m: float = COVER_HEIGHT_M,
+) -> Polygon | MultiPolygon:
+    """The ground an occlusion hides, as an ENU polygon.
+
+    Screens (walls, vehicles, thickets: label ``either`` or ``both``) stand on the
+    ground, so their mask is cast onto the ground plane (:func:`mask_to_footprint`).
+    An overhead cover — most probable label ``ground``: the drone cannot see under it —
+    is cast onto the plane ``cover_height_m`` above the ground, which puts its
+    footprint under the canopy or roof instead of behind it. A camera not at least
+    1 m above that plane (the ground robot's) casts onto the ground.
+    """
+    plane = ground_up_m
+    if (
+        pred.label is PlatformLabel.GROUND
+        and cover_height_m > 0.0
+        and camera.pose.up_m - ground_up_m >= cover_height_m + 1.0
+    ):
+        plane = ground_up_m + cover_height_m
+    return mask_to_footprint(pred.mask, camera, ground_up_m=plane)
+
+
 def georeference_occlusion(
-    pred: OcclusionPrediction, frame: Frame, *, ground_up_m: float = 0.0
+    pred: OcclusionPrediction,
+    frame: Frame,
+    *,
+    ground_up_m: float = 0.0,
+    cover_height_m: float = COVER_HEIGHT_M,
 ) -> OcclusionPrediction:
-    """A copy of ``pred`` with its ENU footprint filled in from the frame's camera."""
+    """A copy of ``pred`` with its ENU footprint (:func:`occlusion_footprint`) filled in
+    from the frame's camera."""
     from dataclasses import replace
 
-    fp = mask_to_footprint(pred.mask, Camera.of(frame), ground_up_m=ground_up_m)
+    fp = occlusion_footprint(
+        pred, Camera.of(frame), ground_up_m=ground_up_m, cover_height_m=cover_height_m
+    )
     return replace(pred, footprint_enu=fp)
 
 
@@ -436,5 +511,7 @@ def georeference_detection(det: Detection, frame: Frame, *, ground_up_m: float =
     """A copy of ``det`` with its ENU ground point filled in from the frame's camera."""
     from dataclasses import replace
 
-    pt = box_to_ground_point(det.box, Camera.of(frame), ground_up_m=ground_up_m)
-    return replace(det, ground_point_enu=pt)
+    cam = Camera.of(frame)
+    pt = box_to_ground_point(det.box, cam, ground_up_m=ground_up_m)
+    mpp = ground_metres_per_pixel(det.box, cam, ground_up_m=ground_up_m)
+    return replace(det, ground_point_enu=pt, ground_m_per_px=mpp)

@@ -31,7 +31,13 @@ from coglance.errors import CoGlanceError, PerceptionError
 from coglance.labels import PLATFORM_LABELS
 from perception.data.samples import Task
 from perception.decode import RawPredictions, decode_centrenet, to_detections, to_occlusions
-from perception.georef import Camera, box_to_ground_point, mask_to_footprint
+from perception.georef import (
+    COVER_HEIGHT_M,
+    Camera,
+    box_to_ground_point,
+    ground_metres_per_pixel,
+    occlusion_footprint,
+)
 from perception.letterbox import letterbox, to_input_tensor
 from perception.model_card import ONNX_METADATA_KEY, ModelCard
 from perception.types import Detection, Frame, OcclusionPrediction
@@ -218,9 +224,20 @@ class OcclusionSegmenter(_Runner):
         At most this many occlusions per frame.
     class_map
         Ultralytics models only: model class → ``ground``/``either``/``both`` (or None).
+    cover_height_m
+        Where an overhead cover's mask is cast (:func:`perception.georef.occlusion_footprint`);
+        0 casts every mask onto the ground.
     """
 
     task = Task.OCCLUSION
+
+    def __init__(
+        self, model: Path | Backend, *, cover_height_m: float = COVER_HEIGHT_M, **kw: Any
+    ) -> None:
+        super().__init__(model, **kw)
+        if not cover_height_m >= 0.0:
+            raise PerceptionError(f"cover_height_m must be >= 0 metres, got {cover_height_m}")
+        self.cover_height_m = float(cover_height_m)
 
     def predict(self, frame: Frame, *, ground_up_m: float = 0.0) -> list[OcclusionPrediction]:
         """Occlusions in ``frame``; footprints filled when the frame has a camera."""
@@ -229,7 +246,10 @@ class OcclusionSegmenter(_Runner):
             preds,
             frame,
             lambda p, cam: replace(
-                p, footprint_enu=mask_to_footprint(p.mask, cam, ground_up_m=ground_up_m)
+                p,
+                footprint_enu=occlusion_footprint(
+                    p, cam, ground_up_m=ground_up_m, cover_height_m=self.cover_height_m
+                ),
             ),
         )
 
@@ -250,7 +270,9 @@ class PersonDetector(_Runner):
             dets,
             frame,
             lambda d, cam: replace(
-                d, ground_point_enu=box_to_ground_point(d.box, cam, ground_up_m=ground_up_m)
+                d,
+                ground_point_enu=box_to_ground_point(d.box, cam, ground_up_m=ground_up_m),
+                ground_m_per_px=ground_metres_per_pixel(d.box, cam, ground_up_m=ground_up_m),
             ),
         )
 

@@ -330,6 +330,10 @@ class Detection:
     ground_point_enu
         ``(east_m, north_m)`` where the box's bottom centre meets the ground, when the
         frame had a pose and intrinsics; else ``None``.
+    ground_m_per_px
+        How many metres that ground point moves per pixel the box's bottom edge is off
+        (:func:`perception.georef.ground_metres_per_pixel`; ``inf`` at the horizon), set
+        with ``ground_point_enu``; ``None`` when unknown (e.g. ground truth).
     """
 
     box: PixelBox
@@ -337,6 +341,7 @@ class Detection:
     class_names: tuple[str, ...]
     confidence: float
     ground_point_enu: tuple[float, float] | None = None
+    ground_m_per_px: float | None = None
 
     def __post_init__(self) -> None:
         names = tuple(str(n) for n in self.class_names)
@@ -351,6 +356,10 @@ class Detection:
                 self,
                 "ground_point_enu",
                 (_finite("detection", "east_m", e), _finite("detection", "north_m", n)),
+            )
+        if self.ground_m_per_px is not None and not float(self.ground_m_per_px) >= 0.0:
+            raise PerceptionError(
+                f"detection ground_m_per_px must be >= 0 (or inf), got {self.ground_m_per_px}"
             )
 
     @property

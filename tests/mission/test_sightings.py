@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from mission.decisions import Decision, DecisionKind
 from mission.sightings import RequestStatus, SightingLedger, SightingObservation
 
@@ -100,3 +102,43 @@ def test_a_spot_already_looked_at_is_not_requested_again() -> None:
     again = led.observe(sight((5.5, 5), decision(None, conf=0.5)))
     assert [e.kind for e in again] == ["ignored"] and again[0].ref == rid
     assert len(led.requests) == 1
+
+
+def test_a_sighting_whose_ground_point_is_unsure_is_recorded_and_changes_nothing() -> None:
+    led = SightingLedger()  # max_position_error_m defaults to merge_radius_m (2.5 m)
+    rid = led.observe(sight((0, 0), decision(None, conf=0.4)))[0].ref
+    far = SightingObservation(
+        point_en=(0.5, 0.0),
+        decision=decision("person", conf=0.97),
+        robot_id="spot",
+        view="ground",
+        frame_id="g1",
+        time_s=1.0,
+        camera_en=(0.0, -20.0),
+        position_error_m=6.4,
+    )
+    evs = led.observe(far)
+    assert [e.kind for e in evs] == ["imprecise"]
+    assert "±6.4 m" in evs[0].detail and "20.0 m away" in evs[0].detail
+    assert not led.finds and led.requests[rid].open and led.imprecise == [far]
+    # an abstention that unsure raises no request either, and the horizon (inf) is unsure
+    horizon = SightingObservation(
+        point_en=(30.0, 30.0),
+        decision=decision(None, conf=0.5),
+        robot_id="uav",
+        view="aerial",
+        frame_id="a9",
+        time_s=2.0,
+        camera_en=(0.0, 0.0),
+        position_error_m=math.inf,
+    )
+    assert [e.kind for e in led.observe(horizon)] == ["imprecise"]
+    assert len(led.requests) == 1
+    # the same person close enough to place is a find and settles the request
+    near = SightingObservation(
+        **{**far.__dict__, "camera_en": (0.0, -4.0), "position_error_m": 0.4}
+    )
+    assert [e.kind for e in led.observe(near)] == ["find", "resolved"]
+    # a looser gate accepts what the default refused
+    loose = SightingLedger(max_position_error_m=10.0)
+    assert [e.kind for e in loose.observe(far)] == ["find"]

@@ -12,7 +12,13 @@ from shapely.geometry import Polygon
 
 from coglance.errors import PerceptionError
 from perception.data.samples import rasterise_polygons
-from perception.georef import Camera, box_to_ground_point, georeference_detection, mask_to_footprint
+from perception.georef import (
+    Camera,
+    box_to_ground_point,
+    georeference_detection,
+    ground_metres_per_pixel,
+    mask_to_footprint,
+)
 from perception.types import CameraIntrinsics, CameraPose, Detection, Frame, PixelBox
 
 K = CameraIntrinsics.from_fov(width_px=320, height_px=240, hfov_deg=70.0)
@@ -155,3 +161,48 @@ def test_box_bottom_centre_is_where_the_feet_are() -> None:
     )
     with pytest.raises(PerceptionError, match="no camera pose"):
         georeference_detection(det, Frame(image_bgr=frame.image_bgr))
+
+
+def _box_at(c: Camera, east_m: float, north_m: float) -> PixelBox:
+    u, v = (float(x) for x in c.project(np.array([[east_m, north_m, 0.0]]))[0][0])
+    return PixelBox(x0_px=u - 3, y0_px=v - 20, x1_px=u + 3, y1_px=v)
+
+
+def test_metres_per_pixel_from_a_low_camera_grow_with_the_square_of_the_range() -> None:
+    # A level camera h above flat ground sees range R at d = v - cy = f·h/R pixels below
+    # the centre; the rows d ± 1 meet the ground at f·h/(d ∓ 1), half apart f·h/(d² - 1)
+    # ≈ R²/(h·f).
+    h = 0.5
+    c = cam(up_m=h, pitch_deg=0.0)
+    f = K.fy_px
+    for r in (5.0, 10.0, 20.0):
+        mpp = ground_metres_per_pixel(_box_at(c, 0.0, r), c)
+        d = f * h / r
+        assert mpp == pytest.approx(f * h / (d * d - 1.0), rel=1e-6)
+        assert mpp == pytest.approx(r * r / (h * f), rel=0.05)
+    # from a drone 10 m up at 12 m it is centimetres
+    assert ground_metres_per_pixel(_box_at(cam(), 0.0, 12.0), cam()) < 0.2
+
+
+def test_metres_per_pixel_at_the_horizon_is_infinite_and_georeferencing_fills_it() -> None:
+    c = cam(up_m=0.5, pitch_deg=0.0)
+    box = PixelBox(x0_px=150, y0_px=100, x1_px=170, y1_px=K.cy_px + 0.5)  # one row above: sky
+    assert ground_metres_per_pixel(box, c) == math.inf
+    frame = Frame(image_bgr=np.zeros((240, 320, 3), np.uint8), pose=c.pose, intrinsics=K)
+    det = Detection(
+        box=_box_at(c, 1.0, 10.0),
+        probs=np.array([0.7, 0.3]),
+        class_names=("person", "post"),
+        confidence=0.9,
+    )
+    located = georeference_detection(det, frame)
+    assert located.ground_m_per_px == pytest.approx(ground_metres_per_pixel(det.box, c), rel=1e-12)
+    assert located.ground_m_per_px > 0.5
+    with pytest.raises(PerceptionError, match="ground_m_per_px"):
+        Detection(
+            box=det.box,
+            probs=det.probs,
+            class_names=det.class_names,
+            confidence=0.9,
+            ground_m_per_px=-1.0,
+        )

@@ -71,3 +71,43 @@ def test_true_masks_cast_onto_their_occluders(frames) -> None:
     # to where the rays over its top land) unless something in front hides part of it.
     assert len(cover) >= 10
     assert np.median(cover) >= 0.5 and np.mean(np.array(cover) > 0) >= 0.9
+
+
+def _overlap(a, b) -> float:
+    if a.is_empty or not a.intersects(b):
+        return 0.0
+    return a.intersection(b).area / min(a.area, b.area)
+
+
+def test_overhead_covers_are_cast_under_the_canopy_and_screens_onto_the_ground(frames) -> None:
+    from coglance.labels import PLATFORM_LABELS, PlatformLabel
+    from perception.georef import occlusion_footprint
+    from perception.types import OcclusionPrediction, PixelBox
+
+    covers, screens = [], []
+    for sf in frames:
+        if sf.frame.view.value != "aerial":
+            continue
+        cam = perception_camera(sf.truth.camera)
+        for o in sf.truth.occlusions:
+            if o.label is None or o.pixels < 40:
+                continue
+            x0, y0, x1, y1 = o.box_px
+            pred = OcclusionPrediction(
+                mask=o.mask.astype(bool),
+                box=PixelBox(x0_px=x0, y0_px=y0, x1_px=x1, y1_px=y1),
+                probs=np.array([1.0 if lab is o.label else 0.0 for lab in PLATFORM_LABELS]),
+                confidence=1.0,
+            )
+            true = sf.world.occluder(o.occluder_id).footprint
+            flat = _overlap(mask_to_footprint(o.mask, cam), true)
+            cast = _overlap(occlusion_footprint(pred, cam), true)
+            (covers if o.label is PlatformLabel.GROUND else screens).append((flat, cast))
+    assert len(covers) >= 8 and len(screens) >= 8
+    c = np.array(covers)
+    # a canopy cast onto the ground lands behind the ground it hides; cast at the cover
+    # height it lands on it
+    assert np.mean(c[:, 1] >= 0.2) >= 0.7
+    assert np.mean(c[:, 1] >= 0.2) > np.mean(c[:, 0] >= 0.2) + 0.2
+    s = np.array(screens)
+    assert np.array_equal(s[:, 0], s[:, 1])  # screens stand on the ground: cast there
