@@ -758,6 +758,7 @@ class MissionRunner:
                 robot=self.ugv.robot_id,
                 ok=False,
                 refused=True,
+                revision=route.revision,
                 error=str(exc),
                 unresolved=refused,
             )
@@ -765,7 +766,13 @@ class MissionRunner:
             self.given_up.update(refused)
             return
         except LinkError as exc:
-            self.events.emit("route_push", robot=self.ugv.robot_id, ok=False, error=str(exc))
+            self.events.emit(
+                "route_push",
+                robot=self.ugv.robot_id,
+                ok=False,
+                revision=route.revision,
+                error=str(exc),
+            )
             self.unpushed_route = groute_rr
             self._ground_failed()
             return

@@ -264,3 +264,33 @@ def test_fence_breach_aborts_and_returns(tmp_path) -> None:
     cmds = [e for e in events if e["type"] == "command"]
     assert any(c.get("command") == "return_to_launch" and c.get("ok", True) for c in cmds)
     assert any(c.get("command") == "hold" for c in cmds)
+
+
+def test_a_route_push_lost_on_the_link_is_sent_again_when_it_recovers(
+    tmp_path, monkeypatch
+) -> None:
+    from coglance.errors import LinkTimeout
+    from fleet.ground_link import GroundLink
+
+    real_push = GroundLink.push_route
+    calls = {"n": 0}
+
+    async def flaky_push(self, route, *, start_index=0):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the first re-plan's route: the WiFi drops during the PUT
+            raise LinkTimeout(f"PUT route ({route.route_id} rev {route.revision}): simulated drop")
+        return await real_push(self, route, start_index=start_index)
+
+    monkeypatch.setattr(GroundLink, "push_route", flaky_push)
+    res, events = _run(tmp_path)
+    assert res.data["final_state"] == "complete", res.data["reason"]
+    pushes = [e for e in events if e["type"] == "route_push"]
+    failed = [i for i, e in enumerate(pushes) if not e["ok"]]
+    assert len(failed) == 1 and "simulated drop" in pushes[failed[0]]["error"]
+    # the next push is that same plan's route, sent at the next status poll that answered
+    lost, again = pushes[failed[0]], pushes[failed[0] + 1]
+    assert again["ok"] and again["revision"] == lost["revision"]
+    recovered = [e for e in events if e["type"] == "link" and e.get("recovered")]
+    assert recovered and lost["t_s"] <= recovered[0]["t_s"] <= again["t_s"]
+    assert not res.data["ground_degraded"]
+    assert not [e for e in events if e["type"] == "timeout"]
