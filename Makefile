@@ -69,7 +69,7 @@ models-data: $(STAMP)
 	test -f $(D)/occ-train/summary.json || $(CG) sim dataset --out $(D)/occ-train --frames 3200 --seed 101 --frames-per-scene 10 --ground-fraction 0 --split 0.9,0.1,0 --workers 2 --no-progress
 	test -f $(D)/det-train/summary.json || $(CG) sim dataset --out $(D)/det-train --frames 3200 --seed 211 --frames-per-scene 10 --ground-fraction 0.4 --people-per-ha 60 --split 0.9,0.1,0 --workers 2 --no-progress
 	test -f $(D)/occ-calib/summary.json || $(CG) sim dataset --out $(D)/occ-calib --frames 640 --seed 102 --frames-per-scene 10 --ground-fraction 0 --split 0,0,1 --workers 2 --no-progress
-	test -f $(D)/det-calib/summary.json || $(CG) sim dataset --out $(D)/det-calib --frames 800 --seed 202 --frames-per-scene 10 --ground-fraction 0.4 --split 0,0,1 --workers 2 --no-progress
+	test -f $(D)/det-calib/summary.json || $(CG) sim dataset --out $(D)/det-calib --frames 3200 --seed 202 --frames-per-scene 10 --ground-fraction 0.4 --split 0,0,1 --workers 2 --no-progress
 	test -f $(D)/occ-test/summary.json || $(CG) sim dataset --out $(D)/occ-test --frames 640 --seed 103 --frames-per-scene 10 --ground-fraction 0 --split 0,0,1 --workers 2 --no-progress
 	test -f $(D)/det-test/summary.json || $(CG) sim dataset --out $(D)/det-test --frames 800 --seed 203 --frames-per-scene 10 --ground-fraction 0.4 --split 0,0,1 --workers 2 --no-progress
 
