@@ -97,6 +97,7 @@ def to_dict(model: TwoStage) -> dict[str, Any]:
             "hash_scheme": HASH_SCHEME,
             "correct_source": model.correct_source,
             "n_no_class": model.n_no_class,
+            "top_label": model.top_label,
         },
         "stage1": {
             "alpha": r.alpha,
@@ -301,6 +302,9 @@ def from_dict(
         d.fail(f"must be {HASH_SCHEME!r}", "hash_scheme")
     correct_source = d.string("correct_source", ("argmax", "given"))
     n_no_class = d.integer("n_no_class") if version >= 2 else 0
+    top_label = None  # absent in artifacts written before label-conditional calibration
+    if d.data.get("top_label") is not None:
+        top_label = d.string("top_label", names)
 
     s1 = top.child("stage1")
     curve_r = s1.child("curve")
@@ -402,6 +406,7 @@ def from_dict(
             n_no_class=n_no_class,
             n_no_class_abstained=n_no_class_abstained,
             score=score,
+            top_label=top_label,
         )
     except ArtifactError:
         raise

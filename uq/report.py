@@ -87,6 +87,12 @@ def markdown_report(
         ),
         ("Samples with no true class (label −1, always errors)", str(model.n_no_class)),
         (
+            "Predictions calibrated on",
+            "all"
+            if model.top_label is None
+            else f"only those most probably `{model.top_label}` (label-conditional)",
+        ),
+        (
             "Threshold grid",
             f"{r.curve.grid.size} points ({r.grid_kind}), "
             f"{r.curve.grid[0]:.4g} … {r.curve.grid[-1]:.4g}",

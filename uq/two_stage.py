@@ -214,6 +214,12 @@ class TwoStage:
         ``"objectness_x_max_prob"`` (the detector's objectness score times the top
         softmax probability, like a YOLO confidence; then :meth:`certify_batch` needs
         the ``objectness`` of every row).
+    top_label
+        ``None``: calibrated on every prediction, so stage 1 bounds the error of all
+        certified labels together. A class name: calibrated only on the predictions
+        whose most probable class is that one (label-conditional, see
+        :func:`calibrate`), so stage 1 bounds the error of certified claims of that
+        class; it certifies nothing else (:meth:`certify_batch` refuses other rows).
     """
 
     class_names: tuple[str, ...]
@@ -226,10 +232,15 @@ class TwoStage:
     n_no_class: int = 0
     n_no_class_abstained: int = 0
     score: str = SCORE_MAX_PROB
+    top_label: str | None = None
 
     def __post_init__(self) -> None:
         names = check_class_names(self.class_names, len(self.class_names))
         object.__setattr__(self, "class_names", names)
+        if self.top_label is not None and self.top_label not in names:
+            raise CalibrationError(
+                f"top_label {self.top_label!r} is not one of the classes {list(names)}"
+            )
         if self.conformal.n_classes != len(names):
             raise CalibrationError(
                 f"stage 2 has {self.conformal.n_classes} classes but class_names has {len(names)}"
@@ -296,6 +307,17 @@ class TwoStage:
             np.atleast_2d(np.asarray(probs, dtype=np.float64)), n_classes=self.n_classes
         )
         top = np.argmax(p, axis=1).astype(np.int64)
+        if self.top_label is not None:
+            want = self.class_names.index(self.top_label)
+            other = np.flatnonzero(top != want)
+            if other.size:
+                i = int(other[0])
+                raise CalibrationError(
+                    f"this calibration holds for predictions whose most probable class is "
+                    f"{self.top_label!r}; row {i} is most probably "
+                    f"{self.class_names[int(top[i])]!r} (certify it with a calibration of "
+                    "all predictions)"
+                )
         conf = stage1_scores(p, objectness, self.score)
         certified = self.risk.retains(conf)
         sets = (1.0 - p) <= self.conformal.thresholds[None, :]
@@ -405,6 +427,7 @@ def calibrate(
     min_support: int = DEFAULT_MIN_SUPPORT,
     class_conditional: bool = False,
     objectness: npt.ArrayLike | None = None,
+    top_label: str | None = None,
     now: datetime | None = None,
 ) -> TwoStage:
     """Calibrate both stages on one calibration set.
@@ -435,6 +458,13 @@ def calibrate(
         at all. Given, stage 1 thresholds ``objectness × max softmax`` (the artifact's
         ``score`` is then ``"objectness_x_max_prob"`` and certifying needs it too);
         default: the max softmax alone.
+    top_label
+        Calibrate only on the rows whose most probable class is this one
+        (label-conditional): stage 1 then bounds the error of certified claims of that
+        class, ``P(wrong | certified, top = top_label) ≤ α`` with probability ``1 - δ``,
+        where the calibration over all rows bounds it only on average over classes. A
+        rare class that is often confused (a person among many distractors) needs it.
+        The model certifies only rows with that top class.
     now
         Creation time to record (default: the current UTC time).
 
@@ -455,6 +485,21 @@ def calibrate(
         ok = check_correct(correct, n)
         check_no_class_incorrect(y, ok)
     score = SCORE_MAX_PROB if objectness is None else SCORE_OBJECTNESS_X_MAX_PROB
+    if top_label is not None:
+        if top_label not in names:
+            raise CalibrationError(
+                f"top_label {top_label!r} is not one of the classes {list(names)}"
+            )
+        if objectness is not None and np.shape(objectness) != (n,):
+            raise CalibrationError(
+                f"objectness has shape {np.shape(objectness)}; expected ({n},), one per row"
+            )
+        keep = top == names.index(top_label)
+        if not keep.any():
+            raise CalibrationError(f"no calibration row is most probably {top_label!r}")
+        p, y, ok, top = p[keep], y[keep], ok[keep], top[keep]
+        if objectness is not None:
+            objectness = np.asarray(objectness, dtype=np.float64)[keep]
     conf = stage1_scores(p, objectness, score)
     risk = calibrate_risk(conf, ok, alpha=alpha, delta=delta, grid=grid, min_support=min_support)
     below = ~risk.retains(conf)
@@ -480,4 +525,5 @@ def calibrate(
         n_no_class=int((~real).sum()),
         n_no_class_abstained=int((below & ~real).sum()),
         score=score,
+        top_label=top_label,
     )

@@ -90,6 +90,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--export-scores; default: the max softmax alone",
     )
     p.add_argument(
+        "--top-label",
+        default=None,
+        metavar="CLASS",
+        help="label-conditional: calibrate (and test) only on the predictions whose most "
+        "probable class is CLASS, so stage 1 bounds the error of certified CLASS claims "
+        "(e.g. person among many distractors); the artifact certifies only those",
+    )
+    p.add_argument(
         "--class-names",
         default=None,
         metavar="A,B,…",
@@ -110,6 +118,7 @@ def _summary(model: Any, evaluation: Any, artifact: Path, report: Path | None) -
         "class_names": d["class_names"],
         "n_calibration": d["data"]["n"],
         "n_no_class": d["data"]["n_no_class"],
+        "top_label": d["data"]["top_label"],
         "stage1": s1,
         "stage2": d["stage2"],
         "explanation": model.risk.explain(),
@@ -152,6 +161,7 @@ def _text(s: dict[str, Any]) -> str:
     lines = [
         f"calibrated {len(s['class_names'])} classes on {n} samples"
         + (f" ({s['n_no_class']} with no true class)" if s["n_no_class"] else "")
+        + (f", only those most probably {s['top_label']!r}" if s["top_label"] else "")
         + f" -> {s['artifact']}",
         f"  stage 1   alpha={s1['alpha']:g} delta={s1['delta']:g}: {s['explanation']}",
         f"  stage 2   epsilon={s2['epsilon']:g} on {s2['n']} abstained samples: k={s2['rank_k']}, "
@@ -170,6 +180,8 @@ def _text(s: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from coglance.errors import CalibrationError
     from uq.artifact import save
     from uq.evaluation import evaluate
@@ -181,6 +193,15 @@ def run(args: argparse.Namespace) -> int:
     if args.class_names is not None:
         names = [x.strip() for x in args.class_names.split(",")]
     scores = load_scores(args.scores, class_names=names, objectness=args.objectness)
+    if args.top_label is not None:
+        if args.top_label not in scores.class_names:
+            raise CalibrationError(
+                f"{args.scores}: --top-label {args.top_label!r} is not one of the classes "
+                f"{list(scores.class_names)}"
+            )
+        top = np.argmax(scores.probs, axis=1)
+        rows = np.flatnonzero(top == scores.class_names.index(args.top_label))
+        scores = scores.subset(rows)
     cal, test = split_scores(scores, args.test_fraction, seed=args.seed)
     min_support = DEFAULT_MIN_SUPPORT if args.min_support is None else args.min_support
     grid: Any = None
@@ -206,6 +227,7 @@ def run(args: argparse.Namespace) -> int:
         min_support=min_support,
         class_conditional=args.class_conditional,
         objectness=cal.objectness,
+        top_label=args.top_label,
     )
     artifact = save(model, args.out)
     evaluation = None

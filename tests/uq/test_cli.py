@@ -154,3 +154,37 @@ def test_readme_worked_example_figures(tmp_path: Path, capsys) -> None:
     assert (t["n_certified"], t["n_abstained"]) == (2054, 3946)
     assert (round(t["certified_error"], 4), round(t["coverage"], 4)) == (0.1884, 0.8183)
     assert round(t["mean_set_size"], 2) == 4.15
+
+
+def test_top_label_calibrates_and_tests_on_that_class_claims_only(
+    scores_npz: Path, tmp_path: Path, capsys
+) -> None:
+    out = tmp_path / "cat.json"
+    args = ["calibrate", str(scores_npz), "--alpha", "0.3", "--out", str(out)]
+    rc = main(
+        [
+            *args,
+            "--top-label",
+            "cat",
+            "--test-fraction",
+            "0.3",
+            "--report",
+            str(tmp_path / "r"),
+            "--json",
+        ]
+    )
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    with np.load(scores_npz) as z:
+        n_cat = int(np.sum(z["probs"].argmax(1) == CIFAR10_CLASSES.index("cat")))
+    assert s["top_label"] == "cat"
+    assert s["n_calibration"] + s["test"]["n"] == n_cat
+    assert load(out).top_label == "cat"
+    assert "only those most probably `cat`" in (tmp_path / "r" / "report.md").read_text()
+    # an unknown class is one clear line and exit 2, and writes nothing
+    bad = tmp_path / "bad.json"
+    rc = main(
+        ["calibrate", str(scores_npz), "--alpha", "0.3", "--out", str(bad), "--top-label", "cow"]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and "'cow' is not one of the classes" in err and not bad.exists()
