@@ -252,9 +252,11 @@ def georef_table(args: argparse.Namespace) -> None:
     the footprint cast from the predicted mask (matched at mask IoU ≥ 0.5) with the
     footprint cast from the true mask, and of each with the object's true ENU footprint.
     """
+    from coglance.labels import PlatformLabel
+    from mission.sim_wiring import truth_prediction
     from perception.decode import box_iou, mask_iou
     from perception.evaluation import _greedy_match
-    from perception.georef import mask_to_footprint
+    from perception.georef import occlusion_footprint
     from perception.runtime import OcclusionSegmenter, PersonDetector
     from tests.perception.simframes import (
         held_out_frames,
@@ -269,6 +271,7 @@ def georef_table(args: argparse.Namespace) -> None:
     person = det.class_names.index("person")
     truth_err, det_err = [], []
     iou_pred_truemask, iou_pred_enu, iou_truemask_enu = [], [], []
+    hit_enu: dict[str, list[bool]] = {"cover": [], "screen": []}
     n_frames = 0
     for sf in held_out_frames(args.georef_scenes, 8, seed=92_000):
         n_frames += 1
@@ -299,17 +302,23 @@ def georef_table(args: argparse.Namespace) -> None:
         for i, j in enumerate(match):
             if j < 0 or occ[i].footprint_enu is None:
                 continue
-            try:
-                true_fp = mask_to_footprint(truths[j].mask, cam)
+            t = truths[j]
+            if t.label is None:
+                continue
+            try:  # the true mask, cast by the same rule as predictions (its true label)
+                true_fp = occlusion_footprint(truth_prediction(t), cam)
             except Exception:  # a true mask above the horizon: nothing to compare
                 continue
-            enu = sf.world.occluder(truths[j].occluder_id).footprint
+            enu = sf.world.occluder(t.occluder_id).footprint
             pred_fp = occ[i].footprint_enu
             iou_pred_truemask.append(
                 pred_fp.intersection(true_fp).area / pred_fp.union(true_fp).area
             )
             iou_pred_enu.append(pred_fp.intersection(enu).area / pred_fp.union(enu).area)
             iou_truemask_enu.append(true_fp.intersection(enu).area / true_fp.union(enu).area)
+            kind = "cover" if t.label is PlatformLabel.GROUND else "screen"
+            inter = pred_fp.intersection(enu).area
+            hit_enu[kind].append(inter / max(min(pred_fp.area, enu.area), 1e-9) >= 0.2)
     print(f"georeferencing on {n_frames} held-out aerial frames, exact pose; median [quartiles]")
     print(
         f"  people 15-25 m, >= 90 % visible, true box:      error m {_pct(truth_err)} "
@@ -325,6 +334,12 @@ def georef_table(args: argparse.Namespace) -> None:
     )
     print(f"  footprint IoU predicted mask vs object's ENU footprint: {_pct(iou_pred_enu)}")
     print(f"  footprint IoU true mask vs object's ENU footprint:      {_pct(iou_truemask_enu)}")
+    for kind, hits in sorted(hit_enu.items()):
+        print(
+            f"  predicted footprint overlaps the object's by >= 0.2 (of the smaller), "
+            f"{kind}s (label {'ground' if kind == 'cover' else 'either/both'}): "
+            f"{np.mean(hits):.2f} (n {len(hits)})"
+        )
 
 
 def main() -> None:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from coglance.errors import CoGlanceError
+from coglance.errors import CoGlanceError, SimulationError
 from coglance.labels import PLATFORM_LABELS
 from fleet.ground_agent import CameraIntrinsics as AgentIntrinsics
 from mission.scoring import TruthOcclusion, TruthPerson
@@ -40,7 +40,7 @@ from sim.appearance import FrameLook
 from sim.camera import aerial_camera, ground_camera
 from sim.px4 import SimulatedPX4
 from sim.quadruped import GroundPose, QuadrupedParams, SimAgent
-from sim.truth import FrameTruth, observe
+from sim.truth import FrameTruth, OccluderView, observe
 from sim.world import World
 
 __all__ = [
@@ -50,6 +50,7 @@ __all__ = [
     "TruthDetections",
     "TruthOcclusions",
     "start_embedded",
+    "truth_prediction",
     "world_truth",
 ]
 
@@ -276,17 +277,23 @@ class TruthOcclusions:
         for ov in truth.occlusions:
             if ov.label is None or ov.pixels < self.min_pixels:
                 continue
-            probs = np.array([1.0 if lab is ov.label else 0.0 for lab in PLATFORM_LABELS])
-            x0, y0, x1, y1 = ov.box_px
-            pred = OcclusionPrediction(
-                mask=ov.mask.astype(bool),
-                box=PixelBox(x0_px=x0, y0_px=y0, x1_px=x1, y1_px=y1),
-                probs=probs,
-                confidence=1.0,
-            )
             with contextlib.suppress(CoGlanceError):
-                out.append(georeference_occlusion(pred, frame))
+                out.append(georeference_occlusion(truth_prediction(ov), frame))
         return out
+
+
+def truth_prediction(ov: OccluderView) -> OcclusionPrediction:
+    """A labelled occluder view as a prediction: its true mask and box, a one-hot label,
+    confidence 1 (what the Expert system and the georeferencing checks cast)."""
+    if ov.label is None:
+        raise SimulationError(f"occluder {ov.occluder_id} is not an occlusion: it has no label")
+    x0, y0, x1, y1 = ov.box_px
+    return OcclusionPrediction(
+        mask=ov.mask.astype(bool),
+        box=PixelBox(x0_px=x0, y0_px=y0, x1_px=x1, y1_px=y1),
+        probs=np.array([1.0 if lab is ov.label else 0.0 for lab in PLATFORM_LABELS]),
+        confidence=1.0,
+    )
 
 
 class TruthDetections:

@@ -80,9 +80,9 @@ def _overlap(a, b) -> float:
 
 
 def test_overhead_covers_are_cast_under_the_canopy_and_screens_onto_the_ground(frames) -> None:
-    from coglance.labels import PLATFORM_LABELS, PlatformLabel
+    from coglance.labels import PlatformLabel
+    from mission.sim_wiring import truth_prediction
     from perception.georef import occlusion_footprint
-    from perception.types import OcclusionPrediction, PixelBox
 
     covers, screens = [], []
     for sf in frames:
@@ -92,16 +92,9 @@ def test_overhead_covers_are_cast_under_the_canopy_and_screens_onto_the_ground(f
         for o in sf.truth.occlusions:
             if o.label is None or o.pixels < 40:
                 continue
-            x0, y0, x1, y1 = o.box_px
-            pred = OcclusionPrediction(
-                mask=o.mask.astype(bool),
-                box=PixelBox(x0_px=x0, y0_px=y0, x1_px=x1, y1_px=y1),
-                probs=np.array([1.0 if lab is o.label else 0.0 for lab in PLATFORM_LABELS]),
-                confidence=1.0,
-            )
             true = sf.world.occluder(o.occluder_id).footprint
             flat = _overlap(mask_to_footprint(o.mask, cam), true)
-            cast = _overlap(occlusion_footprint(pred, cam), true)
+            cast = _overlap(occlusion_footprint(truth_prediction(o), cam), true)
             (covers if o.label is PlatformLabel.GROUND else screens).append((flat, cast))
     assert len(covers) >= 8 and len(screens) >= 8
     c = np.array(covers)
