@@ -49,7 +49,7 @@ from mission.pipeline import Pipeline  # noqa: E402
 from mission.sim_wiring import SimCameras  # noqa: E402
 from mission.spec import load_mission  # noqa: E402
 from perception.types import CameraPose, Frame, View  # noqa: E402
-from sim.world import World  # noqa: E402
+from sim.layout import seeded_world  # noqa: E402
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -72,7 +72,7 @@ def main() -> None:
     from perception.weights import default_paths
 
     spec = load_mission(args.mission)
-    world = World.generate(spec, density=args.density)
+    world = seeded_world(spec, density=args.density)
     n_occ = sum(
         spec.geofence.contains(tuple(o.footprint.centroid.coords[0])) for o in world.occlusions
     )

@@ -29,6 +29,7 @@ from mission.spec import load_mission
 from sim.appearance import FrameLook, SceneLook
 from sim.camera import aerial_camera
 from sim.dataset import DatasetConfig, generate_dataset
+from sim.layout import seeded_world
 from sim.scene_render import SceneRenderer
 from sim.truth import frame_truth
 from sim.world import World
@@ -82,7 +83,7 @@ def main() -> int:
 
     spec = load_mission(REPO / "missions" / "construction-site")
     t0 = time.perf_counter()
-    world = World.generate(spec)
+    world = seeded_world(spec)
     gen_ms = (time.perf_counter() - t0) * 1e3
     r = SceneRenderer()
     t0 = time.perf_counter()

@@ -6,7 +6,7 @@ containers, cones …), and the mission's drone and quadruped at their starts. O
 footprints (2–6 m rectangles, random orientation) are scattered over free ground with
 the paper's label mix (either 54.7 %, ground 32.2 %, both 13.1 %); a ``both`` occlusion
 makes two nodes, and N counts nodes. The first-solve table also runs the simulated
-world's own occlusions (``sim.World.generate`` for the mission, ~110 nodes).
+world's own occlusions (``sim.layout.seeded_world`` for the mission, ~110 nodes).
 
 * first solve: a fresh problem (nothing memoised), so the time includes the free-space
   planners, every viewpoint and the distance matrices, then OR-Tools GLS for 1 s.
@@ -111,10 +111,10 @@ def occlusions(site: Site, n_nodes: int, seed: int) -> list[OcclusionTarget]:
 
 def world_occlusions(site: Site) -> list[OcclusionTarget]:
     """The simulated world's occlusions inside the fence (the mission's own scene)."""
-    from sim.world import World
+    from sim.layout import seeded_world
 
     spec = load_mission(REPO / "missions" / "construction-site")
-    world = World.generate(spec)
+    world = seeded_world(spec)
     return [
         OcclusionTarget(occlusion_id=o.occluder_id, footprint=o.footprint, label=o.label)
         for o in world.occlusions

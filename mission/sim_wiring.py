@@ -38,6 +38,7 @@ from perception.types import (
 )
 from sim.appearance import FrameLook
 from sim.camera import aerial_camera, ground_camera
+from sim.layout import seeded_world
 from sim.px4 import SimulatedPX4
 from sim.quadruped import GroundPose, QuadrupedParams, SimAgent
 from sim.truth import FrameTruth, OccluderView, observe
@@ -217,7 +218,7 @@ def start_embedded(
     world: World | None = None,
 ) -> EmbeddedSim:
     """Generate the world and start the simulated robots the mission asks for."""
-    world = world or World.generate(spec)
+    world = world or seeded_world(spec)
     cameras = SimCameras(world, width_px=width_px, height_px=height_px, seed=spec.world.seed)
     vehicle = url = aerial = None
     uav = spec.aerial[0] if spec.aerial else None

@@ -50,6 +50,7 @@ from mission.spec import Scenario
 from sim.appearance import FrameLook, SceneLook
 from sim.camera import Camera, aerial_camera, ground_camera
 from sim.formats import CocoBuilder, join_pieces, mask_polygons, yolo_box_line, yolo_polygon_line
+from sim.layout import seeded_world
 from sim.scene_render import Rendered, shared_renderer
 from sim.truth import FrameTruth, OccluderView, frame_truth
 from sim.world import World
@@ -211,7 +212,7 @@ def scene_world(job: SceneJob) -> World:
     w, h = float(rng.uniform(40, 70)), float(rng.uniform(35, 60))
     site = rotate(box(-w / 2, -h / 2, w / 2, h / 2), float(rng.uniform(0, 90)), origin=(0, 0))
     fence = Geofence(inclusion_polygons=(site,))  # type: ignore[arg-type]
-    return World.generate(
+    return seeded_world(
         fence=fence, scenario=job.scenario, seed=job.seed, people_per_ha=job.people_per_ha
     )
 

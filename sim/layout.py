@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +22,7 @@ from shapely.geometry import Point, Polygon
 
 from coglance.errors import SimulationError
 from fleet.geo import Geofence, Obstacles
-from mission.spec import Scenario
+from mission.spec import MissionSpec, Scenario
 from sim.labels import Rule
 from sim.objects import (
     Clothing,
@@ -37,9 +37,9 @@ from sim.objects import (
     structure,
 )
 from sim.parts import Part, Role
-from sim.world import Distractor, Occluder, Person, World
+from sim.world import GENERATED_PREFIX, Distractor, Occluder, Person, World
 
-__all__ = ["GAP_M", "RECIPES", "Recipe", "generate_world"]
+__all__ = ["GAP_M", "RECIPES", "Recipe", "generate_world", "seeded_world"]
 
 #: Minimum gap between separate objects' footprints (m).
 GAP_M = 0.6
@@ -513,6 +513,68 @@ def _count(rng: np.random.Generator, per_ha: float, area_ha: float, density: flo
     return int(rng.poisson(per_ha * area_ha * density))
 
 
+def seeded_world(
+    mission: MissionSpec | None = None,
+    *,
+    fence: Geofence | None = None,
+    scenario: Scenario | None = None,
+    seed: int | None = None,
+    structures: Obstacles | None = None,
+    keep_clear: Iterable[tuple[float, float]] = (),
+    density: float | None = None,
+    people_per_ha: float | None = None,
+) -> World:
+    """Lay out a world from a seed (the one way to make a simulated world).
+
+    Parameters
+    ----------
+    mission
+        Take the fence, scenario, seed, hand-drawn structures (obstacle features
+        whose id does not start with :data:`GENERATED_PREFIX`) and the robots'
+        start positions (kept clear) from this mission. Explicit keywords override.
+    fence
+        The region to fill (its allowed area, exclusions removed).
+    scenario, seed
+        Scenario type and seed; the same three inputs always give the same world.
+    structures
+        Site structures to build first (their ids, kinds and heights are kept).
+    keep_clear
+        ``(east_m, north_m)`` points to keep free of objects (robot starts).
+    density
+        Multiplies every object count (1.0 = the scenario's defaults); ``None``: the
+        mission's ``[world] density``, else 1.0.
+    people_per_ha
+        Expected people per hectare instead of the scenario's default (10); ``None``:
+        the mission's ``[world] people_per_ha``, else the default.
+    """
+    starts: list[tuple[float, float]] = list(keep_clear)
+    if mission is not None:
+        fence = fence if fence is not None else mission.geofence
+        scenario = scenario if scenario is not None else mission.world.scenario
+        seed = seed if seed is not None else mission.world.seed
+        density = density if density is not None else mission.world.density
+        if people_per_ha is None:
+            people_per_ha = mission.world.people_per_ha
+        if structures is None:
+            structures = Obstacles(
+                items=tuple(
+                    o for o in mission.obstacles if not o.obstacle_id.startswith(GENERATED_PREFIX)
+                )
+            )
+        starts += [r.start_en for r in mission.robots]
+    if fence is None or scenario is None or seed is None:
+        raise SimulationError("seeded_world needs a mission, or a fence, a scenario and a seed")
+    return generate_world(
+        fence=fence,
+        scenario=scenario,
+        seed=int(seed),
+        structures=structures if structures is not None else Obstacles(),
+        keep_clear=starts,
+        density=1.0 if density is None else density,
+        people_per_ha=people_per_ha,
+    )
+
+
 def generate_world(
     *,
     fence: Geofence,
@@ -523,7 +585,7 @@ def generate_world(
     density: float = 1.0,
     people_per_ha: float | None = None,
 ) -> World:
-    """See :meth:`sim.world.World.generate`."""
+    """Lay out a world (see :func:`seeded_world`, which fills these in from a mission)."""
     if not density > 0:
         raise SimulationError(f"density must be > 0, got {density}")
     recipe = RECIPES[scenario]

@@ -1,6 +1,6 @@
 """The simulated outdoor site: occluders, people and distractors in the mission's ENU frame.
 
-A :class:`World` is plain, frozen data. :meth:`World.generate` lays one out from a
+A :class:`World` is plain, frozen data. :func:`sim.layout.seeded_world` lays one out from a
 seed and a scenario inside a geofence (or straight from a :class:`~mission.spec.MissionSpec`,
 whose hand-drawn obstacle structures it builds first); :meth:`World.from_objects`
 assembles a hand-built scene (tests, demos). Every occluder carries its ground truth —
@@ -14,9 +14,9 @@ instance image uses them and ``0`` means ground or sky.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import shapely
@@ -30,9 +30,6 @@ from mission.spec import Scenario
 from sim.labels import classify
 from sim.objects import Clothing, DistractorKind, OccluderKind, Placement, Posture
 from sim.parts import Part, Role
-
-if TYPE_CHECKING:
-    from mission.spec import MissionSpec
 
 __all__ = [
     "GENERATED_PREFIX",
@@ -251,75 +248,6 @@ class World:
         object.__setattr__(self, "_by_instance", by)
 
     # -- construction -----------------------------------------------------------------
-    @classmethod
-    def generate(
-        cls,
-        mission: MissionSpec | None = None,
-        *,
-        fence: Geofence | None = None,
-        scenario: Scenario | None = None,
-        seed: int | None = None,
-        structures: Obstacles | None = None,
-        keep_clear: Iterable[tuple[float, float]] = (),
-        density: float | None = None,
-        people_per_ha: float | None = None,
-    ) -> World:
-        """Lay out a world from a seed.
-
-        Parameters
-        ----------
-        mission
-            Take the fence, scenario, seed, hand-drawn structures (obstacle features
-            whose id does not start with :data:`GENERATED_PREFIX`) and the robots'
-            start positions (kept clear) from this mission. Explicit keywords override.
-        fence
-            The region to fill (its allowed area, exclusions removed).
-        scenario, seed
-            Scenario type and seed; the same three inputs always give the same world.
-        structures
-            Site structures to build first (their ids, kinds and heights are kept).
-        keep_clear
-            ``(east_m, north_m)`` points to keep free of objects (robot starts).
-        density
-            Multiplies every object count (1.0 = the scenario's defaults); ``None``: the
-            mission's ``[world] density``, else 1.0.
-        people_per_ha
-            Expected people per hectare instead of the scenario's default (10); ``None``:
-            the mission's ``[world] people_per_ha``, else the default.
-        """
-        from sim.layout import generate_world
-
-        starts: list[tuple[float, float]] = list(keep_clear)
-        if mission is not None:
-            fence = fence if fence is not None else mission.geofence
-            scenario = scenario if scenario is not None else mission.world.scenario
-            seed = seed if seed is not None else mission.world.seed
-            density = density if density is not None else mission.world.density
-            if people_per_ha is None:
-                people_per_ha = mission.world.people_per_ha
-            if structures is None:
-                structures = Obstacles(
-                    items=tuple(
-                        o
-                        for o in mission.obstacles
-                        if not o.obstacle_id.startswith(GENERATED_PREFIX)
-                    )
-                )
-            starts += [r.start_en for r in mission.robots]
-        if fence is None or scenario is None or seed is None:
-            raise SimulationError(
-                "World.generate needs a mission, or a fence, a scenario and a seed"
-            )
-        return generate_world(
-            fence=fence,
-            scenario=scenario,
-            seed=int(seed),
-            structures=structures if structures is not None else Obstacles(),
-            keep_clear=starts,
-            density=1.0 if density is None else density,
-            people_per_ha=people_per_ha,
-        )
-
     @classmethod
     def from_objects(
         cls,

@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     from fleet.geofiles import obstacles_to_geojson
     from mission.spec import load_mission
-    from sim.world import World
+    from sim.layout import seeded_world
 
     spec = load_mission(args.mission_dir)
     target = args.out or spec.obstacles_path
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
             path=args.mission_dir / "mission.toml",
             field="site.obstacles",
         )
-    world = World.generate(spec)
+    world = seeded_world(spec)
     obstacles = world.obstacles()
     text = json.dumps(obstacles_to_geojson(obstacles, spec.frame), indent=2) + "\n"
     data: dict[str, Any] = {

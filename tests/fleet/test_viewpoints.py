@@ -241,7 +241,6 @@ def test_posts_on_the_standoff_ring_push_the_viewpoint_one_ring_out() -> None:
 
 @pytest.mark.slow
 def test_on_the_construction_site_ground_viewpoints_follow_the_rule_spelt_out() -> None:
-    from sim.world import World
 
     spec = load_mission(Path(__file__).resolve().parents[2] / "missions" / "construction-site")
     site = Site(fence=spec.geofence, obstacles=spec.obstacles)
@@ -254,9 +253,11 @@ def test_on_the_construction_site_ground_viewpoints_follow_the_rule_spelt_out() 
     start = travel.start_point(robot, robot.position_en)
     brute = BruteForcePaths(ground)
     sight = SightIndex(site.obstacles)
+    from sim.layout import seeded_world
+
     occ = [
         o
-        for o in World.generate(spec).occlusions
+        for o in seeded_world(spec).occlusions
         if spec.geofence.contains(o.footprint.centroid.coords[0])
     ]
     for o in occ[::12]:

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from mission.spec import MissionSpec, load_mission
+from sim.layout import seeded_world
 from sim.world import World
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
@@ -24,9 +25,9 @@ def brush_mission() -> MissionSpec:
 
 @pytest.fixture(scope="session")
 def construction_world(construction_mission: MissionSpec) -> World:
-    return World.generate(construction_mission)
+    return seeded_world(construction_mission)
 
 
 @pytest.fixture(scope="session")
 def brush_world(brush_mission: MissionSpec) -> World:
-    return World.generate(brush_mission)
+    return seeded_world(brush_mission)

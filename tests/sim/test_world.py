@@ -17,6 +17,7 @@ from mission.cli import main
 from mission.spec import MissionSpec, Scenario
 from sim.dataset import DatasetConfig, plan_scenes, scene_world
 from sim.labels import Rule, classify
+from sim.layout import seeded_world
 from sim.objects import Placement
 from sim.parts import Role
 from sim.world import GENERATED_PREFIX, World
@@ -26,21 +27,21 @@ FENCE = Geofence(inclusion_polygons=(box(-30, -25, 30, 25),))
 
 
 def test_the_same_seed_gives_the_same_world_and_another_seed_another() -> None:
-    a = World.generate(fence=FENCE, scenario=Scenario.BRUSH, seed=3)
-    b = World.generate(fence=FENCE, scenario=Scenario.BRUSH, seed=3)
-    c = World.generate(fence=FENCE, scenario=Scenario.BRUSH, seed=4)
+    a = seeded_world(fence=FENCE, scenario=Scenario.BRUSH, seed=3)
+    b = seeded_world(fence=FENCE, scenario=Scenario.BRUSH, seed=3)
+    c = seeded_world(fence=FENCE, scenario=Scenario.BRUSH, seed=4)
     assert json.dumps(a.to_json()) == json.dumps(b.to_json())
     assert json.dumps(a.to_json()) != json.dumps(c.to_json())
 
 
 def test_a_world_needs_a_fence_scenario_and_seed() -> None:
     with pytest.raises(SimulationError, match="needs a mission"):
-        World.generate(fence=FENCE, seed=1)
+        seeded_world(fence=FENCE, seed=1)
 
 
 @pytest.mark.parametrize("scenario", list(Scenario))
 def test_every_generated_object_lies_inside_the_fence(scenario: Scenario) -> None:
-    w = World.generate(fence=FENCE, scenario=scenario, seed=1)
+    w = seeded_world(fence=FENCE, scenario=scenario, seed=1)
     region = FENCE.region
     for o in w.occluders:
         assert region.contains(o.footprint), o.occluder_id
@@ -114,7 +115,7 @@ def test_a_missions_world_builds_its_structures_and_keeps_the_starts_clear(
     mission_name: str, request
 ) -> None:  # type: ignore[no-untyped-def]
     spec: MissionSpec = request.getfixturevalue(mission_name)
-    w = World.generate(spec)
+    w = seeded_world(spec)
     drawn = [o for o in spec.obstacles if not o.obstacle_id.startswith(GENERATED_PREFIX)]
     assert drawn, "the example missions have hand-drawn structures"
     for o in drawn:
@@ -167,7 +168,7 @@ def test_sim_obstacles_writes_a_layer_the_planner_reads_back_and_is_idempotent(
     assert main(["sim", "obstacles", str(d)]) == 0
     assert (d / "obstacles.geojson").read_bytes() == first
     spec = load_mission(d)
-    world = World.generate(spec)
+    world = seeded_world(spec)
     back = load_obstacles(d / "obstacles.geojson", spec.frame)
     assert [o.obstacle_id for o in back] == [o.obstacle_id for o in world.obstacles()]
     for a, b in zip(back, world.obstacles(), strict=True):
