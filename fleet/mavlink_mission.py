@@ -58,6 +58,7 @@ __all__ = [
     "fence_items",
     "renumbered",
     "validate_mission",
+    "with_lead_in",
 ]
 
 #: Latitude/longitude scale of MISSION_ITEM_INT ``x``/``y``.
@@ -125,6 +126,7 @@ class ItemRole(enum.Enum):
     LAND = "land"
     WAYPOINT = "waypoint"
     FENCE = "fence"
+    LEAD_IN = "lead_in"
     OTHER = "other"
 
 
@@ -466,6 +468,32 @@ class AerialMission:
         """``(task_id, viewpoint_index)`` of item ``seq``."""
         it = self.items[seq]
         return it.task_id, it.viewpoint_index
+
+
+def with_lead_in(mission: AerialMission, n: int) -> AerialMission:
+    """``mission`` behind ``n`` DO items that make the vehicle go nowhere.
+
+    PX4 accepts an in-flight replacement without a mode change, keeps its current index
+    and flies to the *new* mission's item at that index at once — before any
+    ``MISSION_SET_CURRENT`` can arrive. For a vehicle at old index ``k < n`` the new item
+    ``k`` is then a DO item, which PX4 runs at once (no reached report) and moves on,
+    through the lead-in, to item ``n``: the old item 0. The vehicle never heads for an
+    unplanned item. The lead-in copies the mission's opening ``DO_SET_ROI_LOCATION``
+    (else it is ``DO_SET_ROI_NONE``) and serves no task.
+    """
+    if n < 0:
+        raise PlanningError(f"lead-in length must be >= 0, got {n}")
+    if n == 0 or not mission.items:
+        return mission
+    first = mission.items[0]
+    if first.command == MavCmd.DO_SET_ROI_LOCATION:
+        pad = replace(first, task_id=None, viewpoint_index=None, role=ItemRole.LEAD_IN)
+    else:
+        pad = MissionItem(
+            seq=0, frame=MavFrame.MISSION, command=MavCmd.DO_SET_ROI_NONE, role=ItemRole.LEAD_IN
+        )
+    items = renumbered([pad] * n + list(mission.items), current=n)
+    return replace(mission, items=items)
 
 
 # ---------------------------------------------------------------------------------

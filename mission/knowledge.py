@@ -73,7 +73,14 @@ class Knowledge:
         new_requests: list[str] = []
         for s in res.sightings:
             for ev in self.ledger.observe(s):
-                if ev.kind in ("find", "request", "resolved", "uncertain", "imprecise"):
+                if ev.kind in (
+                    "find",
+                    "request",
+                    "resolved",
+                    "uncertain",
+                    "imprecise",
+                    "contested",
+                ):
                     self.events.emit(
                         ev.kind if ev.kind != "resolved" else "request_resolved",
                         ref=ev.ref,

@@ -76,6 +76,18 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
                 "confidence": round(f.first.decision.confidence, 4),
                 "guarantee": f.first.decision.guarantee,
                 "sightings": len(f.observations),
+                "status": f.status.value,
+                "standing": f.standing,
+                "contested_by": [
+                    {
+                        "robot": o.robot_id,
+                        "view": o.view,
+                        "label": o.decision.label,
+                        "set": list(o.decision.prediction_set),
+                    }
+                    for o in f.contested_by
+                ],
+                "request": f.request_id,
             }
             for f in runner.ledger.finds.values()
         ],
@@ -179,7 +191,10 @@ def write_map(
             [p[1] for p in gt], [p[2] for p in gt], color="#1b9e3e", lw=1.4, label="ground walked"
         )
     for f in runner.ledger.finds.values():
-        ax.plot(*f.point_en, marker="*", ms=14, color="red", mec="black", ls="none")
+        if f.standing:
+            ax.plot(*f.point_en, marker="*", ms=14, color="red", mec="black", ls="none")
+        else:  # contested or retracted: not reported as a person
+            ax.plot(*f.point_en, marker="*", ms=14, mfc="none", mec="red", ls="none")
         ax.annotate(f.find_id, f.point_en, xytext=(4, 4), textcoords="offset points", fontsize=7)
     for r in runner.ledger.requests.values():
         mk = {"found": "o", "clear": "s", "unresolved": "X", "open": "D"}[r.status.value]
@@ -194,6 +209,16 @@ def write_map(
         plt.Line2D([], [], color="#1f4fd8", label="drone flown"),
         plt.Line2D([], [], color="#1b9e3e", lw=1.4, label="ground walked"),
         plt.Line2D([], [], marker="*", color="red", ls="none", ms=10, label="certified person"),
+        plt.Line2D(
+            [],
+            [],
+            marker="*",
+            mfc="none",
+            mec="red",
+            ls="none",
+            ms=10,
+            label="contested / retracted find",
+        ),
         plt.Line2D(
             [],
             [],
@@ -276,7 +301,15 @@ def write_report(
             ],
             ["plan revisions", data["plan_revisions"]],
             ["visits", ", ".join(f"{k} {v}" for k, v in data["visits"].items())],
-            ["certified people", len(data["finds"])],
+            ["certified people (reported)", sum(f["standing"] for f in data["finds"])],
+            [
+                "… contested by another view (ground robot sent): confirmed / retracted / "
+                "still contested",
+                " / ".join(
+                    str(sum(f["status"] == st for f in data["finds"]))
+                    for st in ("confirmed", "retracted", "contested")
+                ),
+            ],
             [
                 "sightings too far to place (imprecise; not acted on)",
                 len(data["imprecise_sightings"]),
@@ -337,7 +370,7 @@ def write_report(
     lines += ["", "## Certified people", ""]
     if data["finds"]:
         lines += _md_table(
-            ["id", "position (E, N m)", "by", "view", "confidence", "guarantee"],
+            ["id", "position (E, N m)", "by", "view", "confidence", "guarantee", "status"],
             [
                 [
                     f["id"],
@@ -346,6 +379,16 @@ def write_report(
                     f["view"],
                     f["confidence"],
                     ", ".join(f"{k}={v}" for k, v in f["guarantee"].items()) or "—",
+                    f["status"]
+                    + (
+                        " (against: "
+                        + ", ".join(
+                            f"{c['label'] or c['set']} by {c['robot']}" for c in f["contested_by"]
+                        )
+                        + ")"
+                        if f["contested_by"]
+                        else ""
+                    ),
                 ]
                 for f in data["finds"]
             ],

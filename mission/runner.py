@@ -50,9 +50,11 @@ from fleet.mavlink_mission import (
     AerialMission,
     EndAction,
     ItemRole,
+    MissionLimits,
     SweepOptions,
     build_aerial_mission,
     validate_mission,
+    with_lead_in,
 )
 from fleet.routes import RobotRoute
 from fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
@@ -128,6 +130,11 @@ class RunParams:
     battery_reserve
         Share of the drone's endurance kept for the return (the planner's budget is
         the rest, less the time already flown).
+    lead_in_margin_items
+        An in-flight replacement puts the new mission behind a lead-in of DO items as long
+        as the vehicle's current index plus this many (items it may still reach while the
+        upload runs): PX4 flies to the new item at its kept index at once
+        (:func:`fleet.mavlink_mission.with_lead_in`).
     """
 
     survey: SurveyParams = field(default_factory=SurveyParams)
@@ -143,6 +150,7 @@ class RunParams:
     request_looks: int = 3
     request_look_interval_mission_s: float = 1.0
     battery_reserve: float = 0.25
+    lead_in_margin_items: int = 25
     seed: int = 0
 
 
@@ -334,7 +342,7 @@ class MissionRunner:
                 "ground": None if gs is None else (gs.e_m, gs.n_m, gs.state.value),
                 "tasks_left": len(served - done),
                 "requests_open": len(self.ledger.open_requests()),
-                "finds": len(self.ledger.finds),
+                "finds": len(self.ledger.people()),
                 "note": note,
             }
         )
@@ -687,9 +695,26 @@ class MissionRunner:
 
     async def _replace_in_flight(self, m: AerialMission) -> None:
         before = self.watch.progress.current_seq if self.watch.progress else None
+        # PX4 flies to the new item at its current index the moment the upload lands:
+        # put the mission behind a lead-in of DO items longer than that index can be by
+        # then (it still counts up while the upload runs), so it runs to the intended item.
+        lead = (before or 0) + self.params.lead_in_margin_items
+        if lead + len(m) > MissionLimits().max_items:
+            # The lead-ins have grown the index too far (one per replacement): stop, and
+            # start the new mission from its first item, which resets the index.
+            self.events.emit(
+                "upload_note",
+                robot=self.uav.robot_id,
+                note=f"lead-in of {lead} + {len(m)} items exceeds the vehicle's "
+                f"{MissionLimits().max_items}: hold, upload and start at item 0",
+            )
+            await self._upload_and_start(m, first_index=0, kind="sweeps")
+            return
+        m = with_lead_in(m, lead)
+        validate_mission(m, fence=self.spec.geofence, frame=self.spec.frame)
         t0 = time.perf_counter()
         try:
-            rep = await self.drone.replace_in_flight(m, 0)
+            rep = await self.drone.replace_in_flight(m, lead)
         except LinkError as exc:
             self.events.emit(
                 "upload",
@@ -709,7 +734,7 @@ class MissionRunner:
             poll_s=self.params.poll_s,
         )
         reported = self.watch.progress.current_seq if self.watch.progress else None
-        self.watch.flying(m, first_index=0)
+        self.watch.flying(m, first_index=lead)
         self.summary.aerial_missions.append(m)
         info = {
             "robot": self.uav.robot_id,
@@ -718,12 +743,13 @@ class MissionRunner:
             "revision": m.revision,
             "items": rep.items,
             "mission_id": rep.mission_id,
-            "intended_index": 0,
+            "intended_index": lead,
+            "lead_in": lead,
             "reported_index": reported,
             "previous_index": before,
-            "continued": reported in _first_flown(m, 0),
-            "task_id": m[0].task_id,
-            "viewpoint": m[1].viewpoint_index if len(m) > 1 else None,
+            "continued": reported in _first_flown(m, lead),
+            "task_id": m[lead].task_id,
+            "viewpoint": m[lead + 1].viewpoint_index if len(m) > lead + 1 else None,
             "latency_ms": round((time.perf_counter() - t0) * 1e3, 1),
         }
         self.events.emit("upload", **info)

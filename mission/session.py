@@ -221,7 +221,7 @@ async def _run(
                 occ,
                 planned_occlusions(runner),
                 people,
-                [f.point_en for f in runner.ledger.finds.values()],
+                [f.point_en for f in runner.ledger.people()],
             )
         data = write_report(runner, run_dir, score=score, people=people)
         return RunResult(run_dir=run_dir, summary=summary, data=data, score=score)

@@ -10,6 +10,11 @@ detection certifier, goes through :meth:`SightingLedger.observe`:
   closer look — unless a find or an open request already covers that spot;
 * a *certified* non-person seen by the ground robot near an open request resolves it
   as clear ("certified post", …);
+* a decided sighting that excludes a person (a certified non-person, or an abstention
+  whose set lacks ``person``) near a find *contests* it: conflicting views mean one of
+  them is wrong, so the find stops standing as a person and a request sends the ground
+  robot; only its certified answer settles that request (person: the find is
+  *confirmed*; non-person: *retracted*); unsettled, the find stays contested;
 * a sighting whose ground point is not known to within ``max_position_error_m`` (a far
   person seen from the ground robot's low camera: metres per pixel of box edge) is
   recorded as *imprecise* and changes nothing: a find or a request there would be in
@@ -33,6 +38,7 @@ from mission.decisions import Decision
 __all__ = [
     "ActiveRequest",
     "Find",
+    "FindStatus",
     "LedgerEvent",
     "RequestStatus",
     "SightingLedger",
@@ -69,14 +75,31 @@ class SightingObservation:
         return math.dist(self.point_en, self.camera_en)
 
 
+class FindStatus(enum.Enum):
+    CERTIFIED = "certified"  # certified person, nothing against it
+    CONTESTED = "contested"  # another view there said "not a person": the ground robot looks
+    CONFIRMED = "confirmed"  # contested, then the ground robot certified a person there
+    RETRACTED = "retracted"  # contested, then the ground robot certified a non-person there
+
+
 @dataclass(kw_only=True)
 class Find:
-    """A certified person."""
+    """A certified person (and what was seen against it)."""
 
     find_id: str
     point_en: tuple[float, float]
     first: SightingObservation
     observations: list[SightingObservation] = field(default_factory=list)
+    status: FindStatus = FindStatus.CERTIFIED
+    #: Decided sightings there whose verdict excludes ``person``.
+    contested_by: list[SightingObservation] = field(default_factory=list)
+    #: The request that sent the ground robot to settle the contest.
+    request_id: str | None = None
+
+    @property
+    def standing(self) -> bool:
+        """Reported as a person: certified and uncontested, or confirmed from the ground."""
+        return self.status in (FindStatus.CERTIFIED, FindStatus.CONFIRMED)
 
 
 @dataclass(kw_only=True)
@@ -90,6 +113,8 @@ class ActiveRequest:
     attempts: int = 0
     resolved_by: SightingObservation | None = None
     observations: list[SightingObservation] = field(default_factory=list)
+    #: Set for a contested find: only the ground robot's certified answer settles it.
+    find_id: str | None = None
 
     @property
     def open(self) -> bool:
@@ -105,7 +130,7 @@ class ActiveRequest:
 class LedgerEvent:
     """What an observation changed: ``kind`` is ``find``, ``find_seen``,
     ``request``, ``request_seen``, ``resolved``, ``uncertain``, ``imprecise``,
-    ``ignored``."""
+    ``contested``, ``ignored``."""
 
     kind: str
     ref: str | None
@@ -159,12 +184,18 @@ class SightingLedger:
         self.uncertain: list[SightingObservation] = []
         #: Sightings whose ground point was too unsure to act on (no find, no request).
         self.imprecise: list[SightingObservation] = []
+        #: Decided sightings whose verdict excludes a person (they contest finds near them).
+        self.dissent: list[SightingObservation] = []
         self._next_find = 1
         self._next_request = 1
 
     # -- queries --------------------------------------------------------------------
     def open_requests(self) -> list[ActiveRequest]:
         return [r for r in self.requests.values() if r.open]
+
+    def people(self) -> list[Find]:
+        """The finds reported as people (:attr:`Find.standing`)."""
+        return [f for f in self.finds.values() if f.standing]
 
     def _near_find(self, p: tuple[float, float]) -> Find | None:
         best = None
@@ -194,6 +225,55 @@ class SightingLedger:
                 return r
         return None
 
+    def _dissent_near(self, p: tuple[float, float]) -> list[SightingObservation]:
+        return [o for o in self.dissent if math.dist(p, o.point_en) <= self.merge_radius_m]
+
+    def _settled_by(self, obs: SightingObservation) -> ActiveRequest | None:
+        """The open request a certified person settles: any near it, except that a
+        contest needs the ground robot's answer (the drone already disagreed there)."""
+        best = None
+        for r in self.open_requests():
+            if r.find_id is not None and obs.view != "ground":
+                continue
+            dist = math.dist(obs.point_en, r.point_en)
+            if dist <= self.resolve_radius_m and (best is None or dist < best[0]):
+                best = (dist, r)
+        return None if best is None else best[1]
+
+    def _contest(self, find: Find, obs: SightingObservation) -> list[LedgerEvent]:
+        """Another view near ``find`` excluded a person: unless the ground robot already
+        confirmed it, the find stops standing and the ground robot is sent to look."""
+        find.contested_by.append(obs)
+        if find.status is not FindStatus.CERTIFIED:
+            return [LedgerEvent(kind="ignored", ref=find.find_id, detail=find.status.value)]
+        find.status = FindStatus.CONTESTED
+        what = obs.decision.label or f"set {list(obs.decision.prediction_set)}"
+        out = [
+            LedgerEvent(
+                kind="contested",
+                ref=find.find_id,
+                detail=f"{what} by {obs.robot_id} ({obs.view}) "
+                f"{math.dist(obs.point_en, find.point_en):.1f} m from it",
+            )
+        ]
+        req = self._near_open_request(find.point_en, self.merge_radius_m)
+        if req is not None:
+            req.find_id = find.find_id
+            find.request_id = req.request_id
+            return out
+        rid = f"r{self._next_request}"
+        self._next_request += 1
+        self.requests[rid] = ActiveRequest(
+            request_id=rid,
+            point_en=find.point_en,
+            raised_by=find.first,
+            observations=[find.first, obs],
+            find_id=find.find_id,
+        )
+        find.request_id = rid
+        out.append(LedgerEvent(kind="request", ref=rid, detail=f"contested find {find.find_id}"))
+        return out
+
     # -- updates --------------------------------------------------------------------
     def observe(self, obs: SightingObservation) -> list[LedgerEvent]:
         d = obs.decision
@@ -218,13 +298,20 @@ class SightingLedger:
                 find = Find(find_id=fid, point_en=obs.point_en, first=obs, observations=[obs])
                 self.finds[fid] = find
                 out.append(LedgerEvent(kind="find", ref=fid, detail=f"certified by {obs.robot_id}"))
+                for other in self._dissent_near(find.point_en):
+                    out += self._contest(find, other)
             else:
                 find.observations.append(obs)
+                if find.status is FindStatus.RETRACTED and obs.view == "ground":
+                    find.status = FindStatus.CONFIRMED  # the ground robot's latest word
                 out.append(LedgerEvent(kind="find_seen", ref=find.find_id, detail=obs.robot_id))
-            while (req := self._near_open_request(obs.point_en, self.resolve_radius_m)) is not None:
+            while (req := self._settled_by(obs)) is not None:
                 req.status = RequestStatus.FOUND
                 req.resolved_by = obs
                 req.observations.append(obs)
+                contest = self.finds.get(req.find_id or "")
+                if contest is not None and contest.status is FindStatus.CONTESTED:
+                    contest.status = FindStatus.CONFIRMED
                 out.append(
                     LedgerEvent(
                         kind="resolved",
@@ -234,22 +321,34 @@ class SightingLedger:
                 )
             return out
         if d.label is not None:
-            # A certified non-person: settles a request only if the ground robot saw it.
+            # A certified non-person: settles a request only if the ground robot saw it,
+            # and contests a certified find near it.
+            self.dissent.append(obs)
             req = self._near_open_request(obs.point_en, self.resolve_radius_m)
             if req is not None and obs.view == "ground":
                 req.status = RequestStatus.CLEAR
                 req.resolved_by = obs
                 req.observations.append(obs)
+                contest = self.finds.get(req.find_id or "")
+                if contest is not None and contest.status is FindStatus.CONTESTED:
+                    contest.status = FindStatus.RETRACTED
                 out.append(
                     LedgerEvent(
                         kind="resolved", ref=req.request_id, detail=f"clear: certified {d.label}"
                     )
                 )
-            else:
-                out.append(LedgerEvent(kind="ignored", ref=None, detail=f"certified {d.label}"))
+                return out
+            find = self._near_find(obs.point_en)
+            if find is not None:
+                return out + self._contest(find, obs)
+            out.append(LedgerEvent(kind="ignored", ref=None, detail=f"certified {d.label}"))
             return out
         # Abstained.
         if PERSON not in d.prediction_set and d.top_label != PERSON:
+            self.dissent.append(obs)
+            find = self._near_find(obs.point_en)
+            if find is not None:
+                return out + self._contest(find, obs)
             out.append(
                 LedgerEvent(kind="ignored", ref=None, detail=f"set {list(d.prediction_set)}")
             )

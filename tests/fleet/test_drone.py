@@ -40,6 +40,7 @@ from fleet.mavlink_mission import (
     build_aerial_mission,
     compare_items,
     renumbered,
+    with_lead_in,
 )
 from fleet.routes import RobotRoute
 from sim.px4 import GeofenceAction, SimulatedPX4, VehicleConfig
@@ -205,14 +206,20 @@ def test_a_two_occlusion_sweep_flies_to_completion_with_every_item_reached_in_or
     assert any("MAV_CMD_MISSION_START" in s for s in sent)
 
 
+async def fly_to_the_fourth_viewpoint(v: SimulatedPX4, link: MavsdkDroneLink) -> int:
+    """Start the two-occlusion sweep and wait for occ-1's fourth viewpoint; its index."""
+    first = sweep_mission()
+    await link.upload_mission(first)
+    await link.start_mission()
+    k = first.index_of("occ-1", 4)
+    await until(lambda: v.state().current_seq >= k, 30.0, "the fourth viewpoint")
+    return k
+
+
 def test_replacing_the_mission_mid_flight_continues_from_the_intended_item() -> None:
     async def body() -> None:
         async with sim_link(speedup=20.0) as (v, link):
-            first = sweep_mission()
-            await link.upload_mission(first)
-            await link.start_mission()
-            k = first.index_of("occ-1", 4)
-            await until(lambda: v.state().current_seq >= k, 30.0, "the fourth viewpoint")
+            await fly_to_the_fourth_viewpoint(v, link)
             # Re-plan: the rest of occ-1, then a new occlusion instead of occ-2.
             old = sweep_route().stops[0]
             rest = replace(old, viewpoints=old.viewpoints[6:])
@@ -233,6 +240,51 @@ def test_replacing_the_mission_mid_flight_continues_from_the_intended_item() -> 
             roi = v.state().roi
             e, n = FRAME.to_en(*FRAME.to_wgs84(20.0, -15.0)[:2])
             assert math.hypot(roi[0] - e, roi[1] - n) < 0.1
+
+    run(body(), timeout_s=90.0)
+
+
+def _nav_at(e_m: float, n_m: float) -> MissionItem:
+    lat, lon = FRAME.to_wgs84(e_m, n_m)[:2]
+    return MissionItem(
+        seq=0, frame=6, command=16, param2=1.0, x=round(lat * 1e7), y=round(lon * 1e7), z=10.0
+    )
+
+
+def test_a_lead_in_keeps_the_vehicle_from_heading_for_the_new_item_at_its_kept_index() -> None:
+    """PX4 flies to the new mission's item at its current index the moment an in-flight
+    upload lands; behind a lead-in of DO items it runs on to the intended item instead."""
+
+    async def body() -> None:
+        async with sim_link(speedup=20.0) as (v, link):
+            k = await fly_to_the_fourth_viewpoint(v, link)
+            here = (v.pose().e_m, v.pose().n_m)
+            a = (here[0], here[1] + 8.0)  # where the new mission should go first
+            b = (here[0], here[1] - 40.0)  # an item further on, at the kept index
+            new = AerialMission(items=renumbered([_nav_at(*a)] + [_nav_at(*b)] * (k + 20)))
+            assert new[v.state().current_seq].command == MavCmd.NAV_WAYPOINT  # the hazard
+            lead = v.state().current_seq + 10
+            padded = with_lead_in(new, lead)
+            assert len(padded) == len(new) + lead
+            assert all(padded[i].command == MavCmd.DO_SET_ROI_NONE for i in range(lead))
+            assert padded[lead] == replace(new[0], seq=lead, current=True)
+            # from the moment the vehicle holds the new mission until it is at a (where
+            # b is its next item), the distance to b
+            to_b: list[float] = []
+
+            async def watch() -> None:
+                while len(v.stored_items(0)) != len(padded):
+                    await asyncio.sleep(0.002)
+                while math.dist((v.pose().e_m, v.pose().n_m), a) > 1.5:
+                    to_b.append(math.dist((v.pose().e_m, v.pose().n_m), b))
+                    await asyncio.sleep(0.005)
+
+            w = asyncio.create_task(watch())
+            await link.replace_in_flight(padded, next_index=lead)
+            await asyncio.wait_for(w, 20.0)
+            assert v.state().current_seq >= lead
+            # it never turned towards b (braking out of the old mission's last leg aside)
+            assert to_b and min(to_b) >= to_b[0] - 3.0
 
     run(body(), timeout_s=90.0)
 

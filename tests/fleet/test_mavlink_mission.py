@@ -29,6 +29,7 @@ from fleet.mavlink_mission import (
     fence_items,
     renumbered,
     validate_mission,
+    with_lead_in,
 )
 from tests.fleet.sweep_routes import FRAME, fence, sweep_route, sweep_stop
 
@@ -247,3 +248,29 @@ def test_compare_is_exact_on_positions_and_tolerant_only_where_px4_is(
     assert compare_items([it], [_downloaded_like_px4(it)]) == []
     assert compare_items([it], [replace(it, y=it.y + 1)]) != []
     assert compare_items([it], [replace(it, z=alt + 0.5)]) != []
+
+
+def test_a_lead_in_is_do_items_serving_no_task_before_the_unchanged_mission() -> None:
+    m = build_aerial_mission(sweep_route(), FRAME)  # starts with occ-1's ROI
+    p = with_lead_in(m, 5)
+    assert len(p) == len(m) + 5 and [it.seq for it in p.items] == list(range(len(p)))
+    assert [it.current for it in p.items].index(True) == 5
+    lead = p.items[:5]
+    assert all(it.command == MavCmd.DO_SET_ROI_LOCATION for it in lead)
+    assert all((it.x, it.y) == (m[0].x, m[0].y) and it.task_id is None for it in lead)
+    assert all(it.role is ItemRole.LEAD_IN for it in lead)
+    # the mission behind it is the same, five items on
+    assert [replace(it, seq=0, current=False) for it in p.items[5:]] == [
+        replace(it, seq=0, current=False) for it in m.items
+    ]
+    assert p.index_of("occ-2", 3) == m.index_of("occ-2", 3) + 5
+    assert p.reported_indices == tuple(s + 5 for s in m.reported_indices)
+    validate_mission(p, fence=fence(), frame=FRAME)
+    # a mission opening with a waypoint gets ROI_NONE items (mission frame, as PX4 wants)
+    w = build_aerial_mission(sweep_route(), FRAME, takeoff_from_en=(0.0, 0.0))
+    assert {(it.command, it.frame) for it in with_lead_in(w, 3).items[:3]} == {
+        (MavCmd.DO_SET_ROI_NONE, MavFrame.MISSION)
+    }
+    assert with_lead_in(m, 0) is m
+    with pytest.raises(PlanningError, match="lead-in length"):
+        with_lead_in(m, -1)

@@ -294,3 +294,21 @@ def test_a_route_push_lost_on_the_link_is_sent_again_when_it_recovers(
     assert recovered and lost["t_s"] <= recovered[0]["t_s"] <= again["t_s"]
     assert not res.data["ground_degraded"]
     assert not [e for e in events if e["type"] == "timeout"]
+
+
+def test_when_the_lead_in_would_outgrow_the_vehicle_the_drone_holds_and_restarts(
+    tmp_path,
+) -> None:
+    # a lead-in this long does not fit the vehicle's 2000 items: every in-flight
+    # replacement falls back to hold, upload, start at item 0
+    res, events = _run(tmp_path, lead_in_margin_items=1990)
+    assert res.data["final_state"] == "complete", res.data["reason"]
+    notes = [e for e in events if e["type"] == "upload_note"]
+    assert notes and "hold, upload and start at item 0" in notes[0]["note"]
+    assert not [e for e in events if e.get("kind") == "replace_in_flight"]
+    after = [e for e in events if e["t_s"] >= notes[0]["t_s"]]
+    kinds = [(e["type"], e.get("command") or e.get("kind")) for e in after]
+    i = kinds.index(("command", "hold"))
+    assert kinds[i + 1 :].index(("upload", "sweeps")) < kinds[i + 1 :].index(
+        ("command", "mission_start")
+    )

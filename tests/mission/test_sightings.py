@@ -142,3 +142,59 @@ def test_a_sighting_whose_ground_point_is_unsure_is_recorded_and_changes_nothing
     # a looser gate accepts what the default refused
     loose = SightingLedger(max_position_error_m=10.0)
     assert [e.kind for e in loose.observe(far)] == ["find"]
+
+
+def distractor(conf=0.9):
+    return decision("distractor", top="distractor", pset=("distractor",), conf=conf)
+
+
+def test_a_find_another_view_disagrees_with_is_contested_and_the_ground_robot_settles_it() -> None:
+    from mission.sightings import FindStatus
+
+    led = SightingLedger()
+    fid = led.observe(sight((10, 5), decision("person", conf=0.55)))[0].ref
+    assert [f.find_id for f in led.people()] == [fid]
+    # a later aerial frame certifies a distractor 1 m away: one of the two is wrong
+    evs = led.observe(sight((10.8, 5.4), distractor()))
+    assert [e.kind for e in evs] == ["contested", "request"]
+    find, rid = led.finds[fid], evs[1].ref
+    assert find.status is FindStatus.CONTESTED and not led.people()
+    assert led.requests[rid].find_id == fid and led.requests[rid].open
+    # the drone certifying a person there again does not settle what it disagreed on
+    assert [e.kind for e in led.observe(sight((10.2, 5), decision("person")))] == ["find_seen"]
+    assert led.requests[rid].open and not led.people()
+    # the ground robot's certified person does: the find is confirmed and stands
+    evs = led.observe(sight((10.1, 5.1), decision("person"), view="ground", robot="spot"))
+    assert [e.kind for e in evs] == ["find_seen", "resolved"]
+    assert find.status is FindStatus.CONFIRMED and led.people() == [find]
+    assert led.requests[rid].status is RequestStatus.FOUND
+    # a confirmed find is not contested again
+    assert [e.kind for e in led.observe(sight((10, 5.5), distractor()))] == ["ignored"]
+    assert find.status is FindStatus.CONFIRMED
+
+
+def test_a_contest_raised_first_by_dissent_is_retracted_by_a_ground_non_person() -> None:
+    from mission.sightings import FindStatus
+
+    led = SightingLedger()
+    # an abstention whose set excludes a person, then a person certified beside it
+    assert (
+        led.observe(sight((0, 0), decision(None, top="distractor", pset=("distractor",))))[0].kind
+        == "ignored"
+    )
+    evs = led.observe(sight((1.0, 0.5), decision("person", conf=0.5)))
+    assert [e.kind for e in evs] == ["find", "contested", "request"]
+    fid, rid = evs[0].ref, evs[2].ref
+    # the ground robot certifies a distractor there: clear, and the find is retracted
+    evs = led.observe(sight((0.8, 0.3), distractor(), view="ground", robot="spot"))
+    assert [e.kind for e in evs] == ["resolved"] and "clear" in evs[0].detail
+    assert led.finds[fid].status is FindStatus.RETRACTED and not led.people()
+    assert led.requests[rid].status is RequestStatus.CLEAR
+    # far from any find, a certified distractor changes nothing
+    assert [e.kind for e in led.observe(sight((30, 30), distractor()))] == ["ignored"]
+    # a contest the ground robot cannot settle leaves the find contested
+    led2 = SightingLedger(max_attempts=1)
+    fid2 = led2.observe(sight((5, 5), decision("person")))[0].ref
+    rid2 = led2.observe(sight((5.5, 5), distractor()))[1].ref
+    assert led2.visited(rid2).kind == "resolved"
+    assert led2.finds[fid2].status is FindStatus.CONTESTED and not led2.people()
