@@ -790,6 +790,15 @@ class MissionRunner:
             )
             self._report_unresolved(refused)
             self.given_up.update(refused)
+            for tid in refused:  # its requests will not be looked at either
+                req = self.ledger.requests.get(self.request_task.get(tid, ""))
+                if req is not None and req.open:
+                    req.status = RequestStatus.UNRESOLVED
+                    self.events.emit(
+                        "request_resolved",
+                        ref=req.request_id,
+                        detail="unresolved: the ground agent refused the route",
+                    )
             return
         except LinkError as exc:
             self.events.emit(

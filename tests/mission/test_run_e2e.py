@@ -312,3 +312,30 @@ def test_when_the_lead_in_would_outgrow_the_vehicle_the_drone_holds_and_restarts
     assert kinds[i + 1 :].index(("upload", "sweeps")) < kinds[i + 1 :].index(
         ("command", "mission_start")
     )
+
+
+def test_a_route_the_agent_refuses_is_reported_unresolved_not_waited_for(
+    tmp_path, monkeypatch
+) -> None:
+    from coglance.errors import UploadRejected
+    from fleet.ground_link import GroundLink
+
+    real_push = GroundLink.push_route
+    calls = {"n": 0}
+
+    async def refusing_push(self, route, *, start_index=0):
+        calls["n"] += 1
+        if calls["n"] >= 2:  # every re-planned route: 422 from the agent
+            raise UploadRejected(f"PUT route ({route.route_id}): simulated 422", result=422)
+        return await real_push(self, route, start_index=start_index)
+
+    monkeypatch.setattr(GroundLink, "push_route", refusing_push)
+    res, events = _run(tmp_path)
+    assert res.data["final_state"] == "complete", res.data["reason"]
+    refused = [e for e in events if e["type"] == "route_push" and e.get("refused")]
+    assert refused and all("simulated 422" in e["error"] for e in refused)
+    # the refused routes' open tasks are reported, and the run did not wait for them
+    lost = set().union(*(e["unresolved"] for e in refused))
+    assert lost and lost <= set(res.data["unresolved_tasks"])
+    assert not [e for e in events if e["type"] == "timeout"]
+    assert not res.data["ground_degraded"]  # the agent answered: its link is fine
