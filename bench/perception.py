@@ -253,6 +253,7 @@ def georef_table(args: argparse.Namespace) -> None:
     footprint cast from the true mask, and of each with the object's true ENU footprint.
     """
     from coglance.labels import PlatformLabel
+    from mission.scoring import footprint_overlap
     from mission.sim_wiring import truth_prediction
     from perception.decode import box_iou, mask_iou
     from perception.evaluation import _greedy_match
@@ -317,8 +318,7 @@ def georef_table(args: argparse.Namespace) -> None:
             iou_pred_enu.append(pred_fp.intersection(enu).area / pred_fp.union(enu).area)
             iou_truemask_enu.append(true_fp.intersection(enu).area / true_fp.union(enu).area)
             kind = "cover" if t.label is PlatformLabel.GROUND else "screen"
-            inter = pred_fp.intersection(enu).area
-            hit_enu[kind].append(inter / max(min(pred_fp.area, enu.area), 1e-9) >= 0.2)
+            hit_enu[kind].append(footprint_overlap(pred_fp, enu) >= 0.2)
     print(f"georeferencing on {n_frames} held-out aerial frames, exact pose; median [quartiles]")
     print(
         f"  people 15-25 m, >= 90 % visible, true box:      error m {_pct(truth_err)} "

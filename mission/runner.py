@@ -68,7 +68,7 @@ from mission.events import EventLog
 from mission.knowledge import Knowledge
 from mission.pipeline import FrameResult, Pipeline
 from mission.scoring import PlannedOcclusion
-from mission.sightings import RequestStatus
+from mission.sightings import ActiveRequest, RequestStatus
 from mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
 from mission.survey import SURVEY_TASK, SurveyParams, survey_mission
 from perception.types import CameraIntrinsics, CameraPose, Frame, View
@@ -281,6 +281,12 @@ class MissionRunner:
         self._survey_frames: list[Frame] = []
 
     # ------------------------------------------------------------------ bookkeeping
+    def _close_unresolved(self, requests: Iterable[ActiveRequest], detail: str) -> None:
+        """Close requests as unresolved, each with its ``request_resolved`` event."""
+        for r in requests:
+            r.status = RequestStatus.UNRESOLVED
+            self.events.emit("request_resolved", ref=r.request_id, detail=detail)
+
     def _report_unresolved(self, task_ids: Iterable[str]) -> None:
         """List tasks as unresolved in the summary (each once)."""
         for tid in task_ids:
@@ -699,14 +705,15 @@ class MissionRunner:
         # put the mission behind a lead-in of DO items longer than that index can be by
         # then (it still counts up while the upload runs), so it runs to the intended item.
         lead = (before or 0) + self.params.lead_in_margin_items
-        if lead + len(m) > MissionLimits().max_items:
+        max_items = MissionLimits().max_items
+        if lead + len(m) > max_items:
             # The lead-ins have grown the index too far (one per replacement): stop, and
             # start the new mission from its first item, which resets the index.
             self.events.emit(
                 "upload_note",
                 robot=self.uav.robot_id,
                 note=f"lead-in of {lead} + {len(m)} items exceeds the vehicle's "
-                f"{MissionLimits().max_items}: hold, upload and start at item 0",
+                f"{max_items}: hold, upload and start at item 0",
             )
             await self._upload_and_start(m, first_index=0, kind="sweeps")
             return
@@ -790,15 +797,12 @@ class MissionRunner:
             )
             self._report_unresolved(refused)
             self.given_up.update(refused)
-            for tid in refused:  # its requests will not be looked at either
-                req = self.ledger.requests.get(self.request_task.get(tid, ""))
-                if req is not None and req.open:
-                    req.status = RequestStatus.UNRESOLVED
-                    self.events.emit(
-                        "request_resolved",
-                        ref=req.request_id,
-                        detail="unresolved: the ground agent refused the route",
-                    )
+            # its requests will not be looked at either
+            reqs = [self.ledger.requests.get(self.request_task.get(tid, "")) for tid in refused]
+            self._close_unresolved(
+                [r for r in reqs if r is not None and r.open],
+                "unresolved: the ground agent refused the route",
+            )
             return
         except LinkError as exc:
             self.events.emit(
@@ -1280,11 +1284,7 @@ class MissionRunner:
         self.events.emit("ground_lost", robot=self.ugv.robot_id, after_s=self.params.ground_retry_s)
         self._fire(Trigger.GROUND_LOST)
         keep, lost = self._hand_over(RobotKind.AERIAL)
-        for r in self.ledger.open_requests():
-            r.status = RequestStatus.UNRESOLVED
-            self.events.emit(
-                "request_resolved", ref=r.request_id, detail="unresolved: ground robot lost"
-            )
+        self._close_unresolved(self.ledger.open_requests(), "unresolved: ground robot lost")
         trim = self._drone_trim(self._current_task(self.uav.robot_id))
         plan, latency_s = await self._solve_alone(keep, RobotKind.AERIAL, self.uav.robot_id)
         self.visited = {self.uav.robot_id: set(self.visited.get(self.uav.robot_id, set()))}

@@ -26,7 +26,14 @@ from shapely.geometry import Polygon
 
 from coglance.labels import PlatformLabel
 
-__all__ = ["OccScore", "RunScore", "TruthOcclusion", "TruthPerson", "score_run"]
+__all__ = [
+    "OccScore",
+    "RunScore",
+    "TruthOcclusion",
+    "TruthPerson",
+    "footprint_overlap",
+    "score_run",
+]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -113,7 +120,9 @@ _NEEDS = {
 }
 
 
-def _overlap(a: Polygon, b: Polygon) -> float:
+def footprint_overlap(a: Polygon, b: Polygon) -> float:
+    """Intersection over the smaller area: how a planned footprint matches a true one
+    (a flat-cast screen can be much larger than the object and still be on it)."""
     if not a.intersects(b):
         return 0.0
     inter = a.intersection(b).area
@@ -149,7 +158,7 @@ def score_run(
     for t in truth:
         best: tuple[float, PlannedOcclusion] | None = None
         for p in planned:
-            ov = _overlap(t.footprint, p.footprint)
+            ov = footprint_overlap(t.footprint, p.footprint)
             if ov >= min_overlap and (best is None or ov > best[0]):
                 best = (ov, p)
         if best is None:

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -59,6 +59,8 @@ __all__ = [
     "georeference_detection",
     "georeference_occlusion",
     "ground_metres_per_pixel",
+    "locate_detection",
+    "locate_occlusion",
     "mask_to_footprint",
     "occlusion_footprint",
 ]
@@ -490,6 +492,27 @@ def occlusion_footprint(
     return mask_to_footprint(pred.mask, camera, ground_up_m=plane)
 
 
+def locate_occlusion(
+    pred: OcclusionPrediction,
+    camera: Camera,
+    *,
+    ground_up_m: float = 0.0,
+    cover_height_m: float = COVER_HEIGHT_M,
+) -> OcclusionPrediction:
+    """A copy of ``pred`` with its ENU footprint (:func:`occlusion_footprint`)."""
+    fp = occlusion_footprint(pred, camera, ground_up_m=ground_up_m, cover_height_m=cover_height_m)
+    return replace(pred, footprint_enu=fp)
+
+
+def locate_detection(det: Detection, camera: Camera, *, ground_up_m: float = 0.0) -> Detection:
+    """A copy of ``det`` with its ENU ground point and its metres per pixel of box edge."""
+    return replace(
+        det,
+        ground_point_enu=box_to_ground_point(det.box, camera, ground_up_m=ground_up_m),
+        ground_m_per_px=ground_metres_per_pixel(det.box, camera, ground_up_m=ground_up_m),
+    )
+
+
 def georeference_occlusion(
     pred: OcclusionPrediction,
     frame: Frame,
@@ -497,21 +520,12 @@ def georeference_occlusion(
     ground_up_m: float = 0.0,
     cover_height_m: float = COVER_HEIGHT_M,
 ) -> OcclusionPrediction:
-    """A copy of ``pred`` with its ENU footprint (:func:`occlusion_footprint`) filled in
-    from the frame's camera."""
-    from dataclasses import replace
-
-    fp = occlusion_footprint(
+    """:func:`locate_occlusion` with the frame's camera."""
+    return locate_occlusion(
         pred, Camera.of(frame), ground_up_m=ground_up_m, cover_height_m=cover_height_m
     )
-    return replace(pred, footprint_enu=fp)
 
 
 def georeference_detection(det: Detection, frame: Frame, *, ground_up_m: float = 0.0) -> Detection:
-    """A copy of ``det`` with its ENU ground point filled in from the frame's camera."""
-    from dataclasses import replace
-
-    cam = Camera.of(frame)
-    pt = box_to_ground_point(det.box, cam, ground_up_m=ground_up_m)
-    mpp = ground_metres_per_pixel(det.box, cam, ground_up_m=ground_up_m)
-    return replace(det, ground_point_enu=pt, ground_m_per_px=mpp)
+    """:func:`locate_detection` with the frame's camera."""
+    return locate_detection(det, Camera.of(frame), ground_up_m=ground_up_m)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Mapping
-from dataclasses import replace
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
@@ -31,13 +30,7 @@ from coglance.errors import CoGlanceError, PerceptionError
 from coglance.labels import PLATFORM_LABELS
 from perception.data.samples import Task
 from perception.decode import RawPredictions, decode_centrenet, to_detections, to_occlusions
-from perception.georef import (
-    COVER_HEIGHT_M,
-    Camera,
-    box_to_ground_point,
-    ground_metres_per_pixel,
-    occlusion_footprint,
-)
+from perception.georef import COVER_HEIGHT_M, Camera, locate_detection, locate_occlusion
 from perception.letterbox import letterbox, to_input_tensor
 from perception.model_card import ONNX_METADATA_KEY, ModelCard
 from perception.types import Detection, Frame, OcclusionPrediction
@@ -245,11 +238,8 @@ class OcclusionSegmenter(_Runner):
         return _georeferenced(
             preds,
             frame,
-            lambda p, cam: replace(
-                p,
-                footprint_enu=occlusion_footprint(
-                    p, cam, ground_up_m=ground_up_m, cover_height_m=self.cover_height_m
-                ),
+            lambda p, cam: locate_occlusion(
+                p, cam, ground_up_m=ground_up_m, cover_height_m=self.cover_height_m
             ),
         )
 
@@ -269,11 +259,7 @@ class PersonDetector(_Runner):
         return _georeferenced(
             dets,
             frame,
-            lambda d, cam: replace(
-                d,
-                ground_point_enu=box_to_ground_point(d.box, cam, ground_up_m=ground_up_m),
-                ground_m_per_px=ground_metres_per_pixel(d.box, cam, ground_up_m=ground_up_m),
-            ),
+            lambda d, cam: locate_detection(d, cam, ground_up_m=ground_up_m),
         )
 
 

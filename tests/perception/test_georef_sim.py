@@ -73,14 +73,9 @@ def test_true_masks_cast_onto_their_occluders(frames) -> None:
     assert np.median(cover) >= 0.5 and np.mean(np.array(cover) > 0) >= 0.9
 
 
-def _overlap(a, b) -> float:
-    if a.is_empty or not a.intersects(b):
-        return 0.0
-    return a.intersection(b).area / min(a.area, b.area)
-
-
 def test_overhead_covers_are_cast_under_the_canopy_and_screens_onto_the_ground(frames) -> None:
     from coglance.labels import PlatformLabel
+    from mission.scoring import footprint_overlap as _overlap
     from mission.sim_wiring import truth_prediction
     from perception.georef import occlusion_footprint
 
