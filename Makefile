@@ -63,13 +63,16 @@ models: models-data models-train models-ship
 # drone only (the controller segments aerial survey frames), detector data with 40 %
 # ground-robot frames; train+val, a calibration split and a held-out test split each.
 # The detector's training scenes hold twice the people (60/ha: more examples per frame);
-# its calibration and test scenes keep the generator's default density (30/ha).
+# its test scenes keep the generator's default density (30/ha). Its calibration scenes
+# hold 8 people/ha, as the example missions do: among fewer people the same detector's
+# claims are more often false (at 30/ha the threshold certified 43 % false person claims
+# on 8/ha scenes), and a calibration on sparse scenes stays valid for denser ones.
 models-data: $(STAMP)
 	@mkdir -p $(D)
 	test -f $(D)/occ-train/summary.json || $(CG) sim dataset --out $(D)/occ-train --frames 3200 --seed 101 --frames-per-scene 10 --ground-fraction 0 --split 0.9,0.1,0 --workers 2 --no-progress
 	test -f $(D)/det-train/summary.json || $(CG) sim dataset --out $(D)/det-train --frames 3200 --seed 211 --frames-per-scene 10 --ground-fraction 0.4 --people-per-ha 60 --split 0.9,0.1,0 --workers 2 --no-progress
 	test -f $(D)/occ-calib/summary.json || $(CG) sim dataset --out $(D)/occ-calib --frames 640 --seed 102 --frames-per-scene 10 --ground-fraction 0 --split 0,0,1 --workers 2 --no-progress
-	test -f $(D)/det-calib/summary.json || $(CG) sim dataset --out $(D)/det-calib --frames 3200 --seed 202 --frames-per-scene 10 --ground-fraction 0.4 --split 0,0,1 --workers 2 --no-progress
+	test -f $(D)/det-calib/summary.json || $(CG) sim dataset --out $(D)/det-calib --frames 3200 --seed 202 --frames-per-scene 10 --ground-fraction 0.4 --people-per-ha 8 --split 0,0,1 --workers 2 --no-progress
 	test -f $(D)/occ-test/summary.json || $(CG) sim dataset --out $(D)/occ-test --frames 640 --seed 103 --frames-per-scene 10 --ground-fraction 0 --split 0,0,1 --workers 2 --no-progress
 	test -f $(D)/det-test/summary.json || $(CG) sim dataset --out $(D)/det-test --frames 800 --seed 203 --frames-per-scene 10 --ground-fraction 0.4 --split 0,0,1 --workers 2 --no-progress
 
