@@ -209,6 +209,7 @@ class TravelModel:
             obstacles=self.site.obstacles,
             start_en=approach_from,
             sight=self._sight,
+            looked_from=task.looked_from_en,
         )
         if gv.viewpoint is None:
             return Visit(location_en=None, ground=gv, unusable=gv.reason)

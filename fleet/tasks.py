@@ -173,6 +173,9 @@ class Request:
     radius_m
         Size of the thing looked at (a person: ~0.5 m); ground viewpoints keep the
         standoff from this disc.
+    looked_from_en
+        ``(east_m, north_m)`` points it was already looked at from (earlier attempts);
+        the ground viewpoint is then taken from another side where one is usable.
     """
 
     request_id: str
@@ -181,6 +184,7 @@ class Request:
     allowed_kinds: frozenset[RobotKind] | None = None
     priority: float = 1.0
     radius_m: float = 0.5
+    looked_from_en: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         what = f"request {self.request_id!r}"
@@ -193,6 +197,13 @@ class Request:
             raise PlanningError(f"{what}: priority must be > 0, got {self.priority!r}")
         if not _finite(self.radius_m) or self.radius_m <= 0:
             raise PlanningError(f"{what}: radius_m must be > 0, got {self.radius_m!r}")
+        object.__setattr__(
+            self,
+            "looked_from_en",
+            tuple(
+                _point(q, f"{what}: looked_from_en[{i}]") for i, q in enumerate(self.looked_from_en)
+            ),
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -341,6 +352,9 @@ class Task:
         The occlusion's certified label (``None``: abstained, or a request).
     abstained
         Whether the node exists because stage 1 abstained.
+    looked_from_en
+        Points the target was already looked at from (a request's earlier attempts):
+        the ground viewpoint avoids repeating their sides.
     """
 
     task_id: str
@@ -353,6 +367,7 @@ class Task:
     priority: float = 1.0
     label: PlatformLabel | None = None
     abstained: bool = False
+    looked_from_en: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         what = f"task {self.task_id!r}"
@@ -410,6 +425,7 @@ def _request_task(r: Request, options: TaskOptions) -> Task:
         footprint=disc,  # type: ignore[arg-type]
         allowed_kinds=kinds,
         priority=r.priority,
+        looked_from_en=r.looked_from_en,
     )
 
 

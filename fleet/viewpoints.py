@@ -354,6 +354,8 @@ class GroundView:
         Fraction of footprint samples visible from the viewpoint, ``[0, 1]``.
     approach_m
         Length of the obstacle-free path from the robot's position.
+    fresh
+        Whether it looks from a side the target was not already looked at from.
     """
 
     viewpoint: Viewpoint | None
@@ -361,6 +363,9 @@ class GroundView:
     standoff_m: float | None = None
     line_of_sight: float | None = None
     approach_m: float | None = None
+    #: Whether the viewpoint looks from a side none of ``looked_from`` did (``True``
+    #: when there was nothing to avoid).
+    fresh: bool = True
 
 
 class SightIndex:
@@ -416,6 +421,8 @@ def ground_viewpoint(
     max_standoff_factor: float = 3.0,
     standoff_step_m: float = 1.0,
     sight: SightIndex | None = None,
+    looked_from: Sequence[Sequence[float]] = (),
+    fresh_angle_deg: float = 60.0,
 ) -> GroundView:
     """The ground robot's viewpoint on one target.
 
@@ -442,6 +449,13 @@ def ground_viewpoint(
     sight
         ``obstacles`` indexed (:class:`SightIndex` of the same layer); built here when
         not given. Pass one when choosing many viewpoints on the same layer.
+    looked_from, fresh_angle_deg
+        ``(east_m, north_m)`` points the target was already looked at from (an earlier
+        attempt of an active-perception request). A candidate whose bearing from the
+        target is within ``fresh_angle_deg`` of any of theirs repeats that view; fresh
+        sides that see more than half of the footprint are searched first, on every
+        ring, and a repeated side is taken only when there is none
+        (:attr:`GroundView.fresh` says which it got).
     """
     if robot.kind is not RobotKind.GROUND:
         raise PlanningError(f"robot {robot.robot_id!r} is not a ground robot")
@@ -465,54 +479,109 @@ def ground_viewpoint(
     )
     if sight is None:
         sight = SightIndex(obstacles)
+    if not fresh_angle_deg >= 0.0:
+        raise PlanningError(f"fresh_angle_deg must be >= 0 degrees, got {fresh_angle_deg}")
+    seen = [bearing_deg(t, q) for q in looked_from if math.dist(t, q[:2]) > 1e-6]
     reason = "no candidate point around the footprint is clear of obstacles inside the fence"
-    for d in standoffs:
-        grown = footprint.buffer(float(d), quad_segs=8).exterior
-        fr = np.linspace(0, 1, candidates, endpoint=False)
-        cands = np.array(
-            [(p.x, p.y) for p in shapely.line_interpolate_point(grown, fr, normalized=True)]
-        )
-        free = ground.is_free(cands)
-        if not free.any():
-            continue
-        cands = cands[free]
-        frac = _line_of_sight(cands, samples, sight.blockers(footprint, t, float(d)))
-        # The choice is the most-seeing reachable candidate, then the shortest approach
-        # (then the first). Approaches are computed best-seeing group first, and only
-        # as far as needed.
-        level = np.round(frac, 9)
-        approach = np.full(len(cands), np.nan)
-        k = -1
-        for lev in np.unique(level[level > 0])[::-1]:
-            grp = np.flatnonzero(level == lev)
-            approach[grp] = ground.distances([start_en[:2]], cands[grp])[0]
-            ok = grp[np.isfinite(approach[grp])]
-            if len(ok):
-                k = int(ok[np.lexsort((ok, approach[ok]))[0]])
-                break
-        if k < 0:
-            rest = np.flatnonzero(np.isnan(approach))
-            if len(rest):
-                approach[rest] = ground.distances([start_en[:2]], cands[rest])[0]
-            if not np.isfinite(approach).any():
-                reason = (
-                    "every clear candidate point is unreachable from the robot's position "
-                    f"({start_en[0]:.1f} E, {start_en[1]:.1f} N)"
-                )
-            else:
-                reason = "no reachable candidate point has a line of sight to the footprint"
-            continue
-        p = (float(cands[k, 0]), float(cands[k, 1]))
-        vp = Viewpoint(
-            e_m=p[0], n_m=p[1], alt_m=0.0, yaw_deg=bearing_deg(p, t), hold_s=robot.hold_s
-        )
-        return GroundView(
-            viewpoint=vp,
-            standoff_m=float(d),
-            line_of_sight=float(frac[k]),
-            approach_m=float(approach[k]),
-        )
+    passes = (True, False) if seen else (False,)
+    for fresh_only in passes:
+        for d in standoffs:
+            got = _ring_choice(
+                footprint,
+                t,
+                float(d),
+                candidates,
+                samples,
+                ground,
+                sight,
+                start_en,
+                seen if fresh_only else [],
+                fresh_angle_deg,
+                _FRESH_MIN_SIGHT if fresh_only else 0.0,
+            )
+            if isinstance(got, str):
+                reason = got if got else reason
+                continue
+            p, frac, approach = got
+            vp = Viewpoint(
+                e_m=p[0], n_m=p[1], alt_m=0.0, yaw_deg=bearing_deg(p, t), hold_s=robot.hold_s
+            )
+            fresh = all(_angle_apart(bearing_deg(t, p), b) >= fresh_angle_deg for b in seen)
+            return GroundView(
+                viewpoint=vp,
+                standoff_m=float(d),
+                line_of_sight=frac,
+                approach_m=approach,
+                fresh=fresh,
+            )
     return GroundView(
         viewpoint=None,
         reason=f"{reason} (standoff {robot.standoff_m:g}-{standoffs[-1]:g} m)",
     )
+
+
+#: A fresh side must see more than half of the footprint samples to be preferred over
+#: a repeated one (a sliver of a view from elsewhere is not a better look).
+_FRESH_MIN_SIGHT = 0.5
+
+
+def _angle_apart(a_deg: float, b_deg: float) -> float:
+    """Smallest angle between two bearings, degrees in ``[0, 180]``."""
+    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
+
+
+def _ring_choice(
+    footprint: Polygon,
+    t: tuple[float, float],
+    d: float,
+    candidates: int,
+    samples: np.ndarray,
+    ground: PathPlanner,
+    sight: SightIndex,
+    start_en: Sequence[float],
+    avoid_bearings_deg: Sequence[float],
+    fresh_angle_deg: float,
+    min_sight: float,
+) -> tuple[tuple[float, float], float, float] | str:
+    """The best candidate on one standoff ring: ``(point, line of sight, approach)``,
+    or why there is none (``""``: no free candidate; the caller keeps its reason).
+    Candidates seeing no more than ``min_sight`` of the samples do not count."""
+    grown = footprint.buffer(d, quad_segs=8).exterior
+    fr = np.linspace(0, 1, candidates, endpoint=False)
+    cands = np.array(
+        [(p.x, p.y) for p in shapely.line_interpolate_point(grown, fr, normalized=True)]
+    )
+    if avoid_bearings_deg:
+        b = np.degrees(np.arctan2(cands[:, 0] - t[0], cands[:, 1] - t[1])) % 360.0
+        keep = np.ones(len(cands), bool)
+        for a in avoid_bearings_deg:
+            keep &= np.abs((b - a + 180.0) % 360.0 - 180.0) >= fresh_angle_deg
+        cands = cands[keep]
+        if not len(cands):
+            return ""
+    free = ground.is_free(cands)
+    if not free.any():
+        return ""
+    cands = cands[free]
+    frac = _line_of_sight(cands, samples, sight.blockers(footprint, t, d))
+    # The choice is the most-seeing reachable candidate, then the shortest approach
+    # (then the first). Approaches are computed best-seeing group first, and only
+    # as far as needed.
+    level = np.round(frac, 9)
+    approach = np.full(len(cands), np.nan)
+    for lev in np.unique(level[level > min_sight])[::-1]:
+        grp = np.flatnonzero(level == lev)
+        approach[grp] = ground.distances([start_en[:2]], cands[grp])[0]
+        ok = grp[np.isfinite(approach[grp])]
+        if len(ok):
+            k = int(ok[np.lexsort((ok, approach[ok]))[0]])
+            return (float(cands[k, 0]), float(cands[k, 1])), float(frac[k]), float(approach[k])
+    rest = np.flatnonzero(np.isnan(approach))
+    if len(rest):
+        approach[rest] = ground.distances([start_en[:2]], cands[rest])[0]
+    if not np.isfinite(approach).any():
+        return (
+            "every clear candidate point is unreachable from the robot's position "
+            f"({start_en[0]:.1f} E, {start_en[1]:.1f} N)"
+        )
+    return "no reachable candidate point has a line of sight to the footprint"

@@ -129,7 +129,13 @@ class Knowledge:
         reqs = []
         for rid in request_ids:
             r = self.ledger.requests[rid]
-            reqs.append(Request(request_id=r.task_request_id, point_en=r.point_en))
+            reqs.append(
+                Request(
+                    request_id=r.task_request_id,
+                    point_en=r.point_en,
+                    looked_from_en=tuple(r.looked_from_en),
+                )
+            )
         tasks = list(build_tasks(targets, reqs))
         for task in tasks:
             if task.reason.startswith("occlusion:"):

@@ -1201,6 +1201,9 @@ class MissionRunner:
                 round(gf.heading_deg, 1),
             ],
         )
+        rid = self.request_task.get(task_id) if task_id is not None else None
+        if rid is not None:
+            self.ledger.looked(rid, (gf.e_m, gf.n_m))
         res = self.pipeline.process(frame, robot_id=self.ugv.robot_id, time_s=self.clock())
         return self._after_frame(res)
 

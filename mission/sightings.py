@@ -22,7 +22,8 @@ detection certifier, goes through :meth:`SightingLedger.observe`:
 
 When the ground robot has stood at a request's viewpoint and nothing settled it,
 :meth:`SightingLedger.visited` counts an attempt; after ``max_attempts`` the request is
-closed as unresolved (reported, never silently dropped).
+closed as unresolved (reported, never silently dropped). :meth:`SightingLedger.looked`
+records where its camera stood, so that the next attempt looks from another side.
 
 Pure: no I/O, no clock.
 """
@@ -115,6 +116,9 @@ class ActiveRequest:
     observations: list[SightingObservation] = field(default_factory=list)
     #: Set for a contested find: only the ground robot's certified answer settles it.
     find_id: str | None = None
+    #: Where the ground robot's camera stood for its looks (the next attempt's
+    #: viewpoint is taken from another side).
+    looked_from_en: list[tuple[float, float]] = field(default_factory=list)
 
     @property
     def open(self) -> bool:
@@ -397,6 +401,13 @@ class SightingLedger:
             )
         )
         return out
+
+    def looked(self, request_id: str, from_en: tuple[float, float]) -> None:
+        """The ground robot took a frame for this request from ``from_en`` (ENU m)."""
+        req = self.requests[request_id]
+        p = (float(from_en[0]), float(from_en[1]))
+        if not req.looked_from_en or math.dist(req.looked_from_en[-1], p) > 0.5:
+            req.looked_from_en.append(p)
 
     def visited(self, request_id: str) -> LedgerEvent | None:
         """The ground robot has looked from the request's viewpoint.

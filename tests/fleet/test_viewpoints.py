@@ -154,6 +154,92 @@ def test_the_ground_viewpoint_prefers_a_clear_line_of_sight_over_a_short_walk() 
     assert gv.viewpoint.e_m > 12.5  # not behind the post, although the robot is west
 
 
+def test_a_second_look_comes_from_another_side_unless_none_is_usable() -> None:
+    site = walled_yard()
+    fp = Point(15.0, 20.0).buffer(0.5)
+    robot = quadruped()
+    tm = TravelModel(site)
+
+    def view(looked_from, fp=fp, site=site, tm=tm):
+        return ground_viewpoint(
+            fp,
+            (15.0, 20.0),
+            robot,
+            ground=tm.planner(robot),
+            obstacles=site.obstacles,
+            start_en=(5.0, 20.0),
+            looked_from=looked_from,
+        )
+
+    first = view(())
+    assert first.viewpoint is not None and first.fresh
+    # the robot stands at its first viewpoint: without the history it would pick it again
+    again = ground_viewpoint(
+        fp,
+        (15.0, 20.0),
+        robot,
+        ground=tm.planner(robot),
+        obstacles=site.obstacles,
+        start_en=first.viewpoint.en,
+    )
+    assert math.dist(again.viewpoint.en, first.viewpoint.en) < 1e-6
+    second = view([first.viewpoint.en])
+    assert second.viewpoint is not None and second.fresh
+    b1 = bearing_deg((15.0, 20.0), first.viewpoint.en)
+    b2 = bearing_deg((15.0, 20.0), second.viewpoint.en)
+    assert abs((b2 - b1 + 180.0) % 360.0 - 180.0) >= 60.0
+    assert fp.distance(Point(second.viewpoint.en)) == pytest.approx(2.0, rel=0.02)
+    assert yaw_error_deg(second.viewpoint, (15.0, 20.0)) < 1.0
+    # looked at from every side already: it still gets a viewpoint, marked as a repeat
+    ring = [
+        (15.0 + 3 * math.sin(math.radians(a)), 20.0 + 3 * math.cos(math.radians(a)))
+        for a in range(0, 360, 45)
+    ]
+    third = view(ring)
+    assert third.viewpoint is not None and not third.fresh
+    assert third.viewpoint.en == first.viewpoint.en
+
+
+def test_a_second_look_is_not_taken_behind_a_wall_to_be_different() -> None:
+    # walls 1.2 m north, south and east of the target: the west side sees it all, the
+    # north-west only a sliver past the north wall's end
+    walls = tuple(
+        Obstacle(obstacle_id=k, polygon=g, height_m=2.0)
+        for k, g in (
+            ("n", box(14.0, 21.2, 18.0, 21.5)),
+            ("s", box(13.0, 18.5, 18.0, 18.8)),
+            ("e", box(16.2, 18.5, 16.5, 21.5)),
+        )
+    )
+    site = Site(fence=walled_yard().fence, obstacles=Obstacles(items=walls))
+    fp = Point(15.0, 20.0).buffer(0.5)
+    robot = quadruped()
+    tm = TravelModel(site)
+    kw = dict(ground=tm.planner(robot), obstacles=site.obstacles, start_en=(5.0, 20.0))
+    first = ground_viewpoint(fp, (15.0, 20.0), robot, **kw)
+    assert first.viewpoint is not None and first.viewpoint.e_m < 13.0
+    second = ground_viewpoint(fp, (15.0, 20.0), robot, looked_from=[first.viewpoint.en], **kw)
+    assert second.viewpoint is not None and not second.fresh
+    assert second.viewpoint.en == first.viewpoint.en
+    assert second.line_of_sight == first.line_of_sight > 0.5
+
+
+def test_a_negative_fresh_angle_is_refused() -> None:
+    site = walled_yard()
+    robot = quadruped()
+    with pytest.raises(PlanningError, match="fresh_angle_deg"):
+        ground_viewpoint(
+            square(15.0, 20.0),
+            (15.0, 20.0),
+            robot,
+            ground=TravelModel(site).planner(robot),
+            obstacles=site.obstacles,
+            start_en=(5.0, 20.0),
+            looked_from=[(10.0, 20.0)],
+            fresh_angle_deg=-1.0,
+        )
+
+
 def test_no_ground_viewpoint_when_the_footprint_is_fenced_in() -> None:
     pen = box(10, 10, 30, 30).difference(box(11, 11, 29, 29))
     site = Site(

@@ -198,3 +198,42 @@ def test_a_contest_raised_first_by_dissent_is_retracted_by_a_ground_non_person()
     rid2 = led2.observe(sight((5.5, 5), distractor()))[1].ref
     assert led2.visited(rid2).kind == "resolved"
     assert led2.finds[fid2].status is FindStatus.CONTESTED and not led2.people()
+
+
+def test_a_request_retried_after_a_look_carries_where_it_was_looked_at_from(tmp_path) -> None:
+    """The second attempt's planner task avoids the side of the first look."""
+    from fleet.routing_costs import TravelModel
+    from fleet.viewpoints import ground_viewpoint
+    from mission.events import EventLog
+    from mission.knowledge import Knowledge
+    from tests.fleet.routing_scenarios import quadruped, walled_yard
+
+    site = walled_yard()
+    know = Knowledge(site.fence, EventLog(tmp_path / "events.jsonl", clock=lambda: 0.0))
+    led = know.ledger
+    rid = led.observe(sight((15.0, 20.0), decision(None, conf=0.4)))[0].ref
+    (task,) = know.tasks_for([], [rid])
+    assert task.looked_from_en == ()
+    robot = quadruped()
+    tm = TravelModel(site)
+
+    def view(t, start):
+        return ground_viewpoint(
+            t.footprint,
+            t.target_en,
+            robot,
+            ground=tm.planner(robot),
+            obstacles=site.obstacles,
+            start_en=start,
+            looked_from=t.looked_from_en,
+        )
+
+    first = view(task, (5.0, 20.0)).viewpoint
+    led.looked(rid, first.en)
+    led.looked(rid, (first.e_m + 0.1, first.n_m))  # the same stand, a second frame
+    assert led.requests[rid].looked_from_en == [first.en]
+    assert led.visited(rid).kind == "request"
+    (retry,) = know.tasks_for([], [rid])
+    assert retry.task_id != task.task_id and retry.looked_from_en == (first.en,)
+    second = view(retry, first.en)  # from where the robot stands now
+    assert second.fresh and math.dist(second.viewpoint.en, first.en) > 2.0
