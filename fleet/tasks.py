@@ -48,6 +48,7 @@ __all__ = [
     "TaskSource",
     "build_tasks",
     "default_cost_per_m",
+    "request_task_id",
 ]
 
 
@@ -408,6 +409,11 @@ def _occlusion_tasks(o: OcclusionTarget) -> list[Task]:
     ]
 
 
+def request_task_id(request_id: str) -> str:
+    """The planner task id of a request (``req-<id>``)."""
+    return f"req-{request_id}"
+
+
 def _request_task(r: Request, options: TaskOptions) -> Task:
     if r.allowed_kinds is not None:
         kinds = r.allowed_kinds
@@ -417,7 +423,7 @@ def _request_task(r: Request, options: TaskOptions) -> Task:
         kinds = options.other_request_kinds
     disc = Point(r.point_en).buffer(r.radius_m, quad_segs=4)
     return Task(
-        task_id=f"req-{r.request_id}",
+        task_id=request_task_id(r.request_id),
         reason=f"request:{r.request_id}",
         source=TaskSource.REQUEST,
         source_id=r.request_id,

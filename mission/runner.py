@@ -60,7 +60,7 @@ from fleet.routes import RobotRoute
 from fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
 from fleet.routing_costs import Site
 from fleet.routing_params import SolveParams
-from fleet.tasks import Robot, RobotKind, Task
+from fleet.tasks import Robot, RobotKind, Task, request_task_id
 from mission.clock import MissionClock
 from mission.controller import Abort, Situation, State, Trigger, new_machine
 from mission.drone_watch import DroneWatch
@@ -286,6 +286,23 @@ class MissionRunner:
         for r in requests:
             r.status = RequestStatus.UNRESOLVED
             self.events.emit("request_resolved", ref=r.request_id, detail=detail)
+
+    def _close_unplanned_requests(self) -> None:
+        """With nothing else left to do, close the open requests no route serves: no
+        robot will ever look (e.g. no ground viewpoint sees the spot), so waiting for
+        them would only run the mission to its time limit."""
+        if self.plan is None:
+            return
+        why: dict[str, str] = {}  # the newest plan's word on each task left out
+        for plan in self.summary.plans:
+            why.update((u.task_id, f"{u.reason.value}: {u.detail}") for u in plan.unserved)
+        for r in self.ledger.open_requests():
+            tid = request_task_id(r.task_request_id)
+            if tid not in self.plan.served:
+                self._report_unresolved([tid])
+                self._close_unresolved(
+                    [r], f"unresolved: not planned ({why.get(tid, 'in no route')})"
+                )
 
     def _report_unresolved(self, task_ids: Iterable[str]) -> None:
         """List tasks as unresolved in the summary (each once)."""
@@ -872,13 +889,11 @@ class MissionRunner:
                 if due or ground_idle or drone_idle:
                     await self._replan()
                     continue
-            if (
-                not self._open_tasks()
-                and not self.pending_tasks
-                and not self.ledger.open_requests()
-            ):
-                self._fire(Trigger.WORK_DONE)
-                return
+            if not self._open_tasks() and not self.pending_tasks:
+                self._close_unplanned_requests()
+                if not self.ledger.open_requests():
+                    self._fire(Trigger.WORK_DONE)
+                    return
             if self.clock() - start_s > self.params.max_mission_s:
                 self.timed_out_s = self.clock() - start_s
                 self.events.emit("timeout", mission_s=round(self.timed_out_s, 1))

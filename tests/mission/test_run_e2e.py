@@ -339,3 +339,31 @@ def test_a_route_the_agent_refuses_is_reported_unresolved_not_waited_for(
     assert lost and lost <= set(res.data["unresolved_tasks"])
     assert not [e for e in events if e["type"] == "timeout"]
     assert not res.data["ground_degraded"]  # the agent answered: its link is fine
+
+
+def test_a_request_no_ground_viewpoint_sees_is_closed_not_waited_for(tmp_path, monkeypatch) -> None:
+    """A request on a spot no robot can look at (walled in, say) is closed as
+    unresolved once nothing else is left: a compare run waited for one until the time
+    limit. Here every request's 0.5 m disc gets no ground viewpoint."""
+    import fleet.routing_costs as rc
+    from fleet.viewpoints import GroundView
+
+    real = rc.ground_viewpoint
+
+    def no_view_on_requests(footprint, target_en, robot, **kw):
+        if footprint.area < 1.0:  # a request's disc (occlusion footprints are larger)
+            return GroundView(viewpoint=None, reason="test: the spot is walled in")
+        return real(footprint, target_en, robot, **kw)
+
+    monkeypatch.setattr(rc, "ground_viewpoint", no_view_on_requests)
+    res, events = _run(tmp_path, people_per_ha=24.0)
+    assert res.data["final_state"] == "complete", res.data["reason"]
+    assert not [e for e in events if e["type"] == "timeout"]
+    raised = {e["ref"] for e in events if e["type"] == "request"}
+    assert raised, "no request was raised: the test shows nothing"
+    closed = {e["ref"]: e["detail"] for e in events if e["type"] == "request_resolved"}
+    walled = {r for r, d in closed.items() if "not planned" in d and "walled in" in d}
+    assert walled, sorted(closed.items())
+    # every request ends settled or closed; none is left open
+    assert all(r["status"] != "open" for r in res.data["requests"])
+    assert not [e for e in events if e["type"] == "visit" and e["task_id"].startswith("req-")]
