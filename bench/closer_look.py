@@ -1,0 +1,275 @@
+"""Does the quadruped's closer look settle what the drone could not? (active perception)
+
+For worlds laid out like the example missions (their scenario, density and 8 people/ha;
+world seeds the missions do not use), every person and every distractor is looked at
+
+* by the drone, from the 8 points of a sweep round it (the mission's sweep radius,
+  altitude and camera pitch, camera facing it), and
+* by the quadruped, from the ground viewpoint the planner gives a request on that spot
+  (``fleet.viewpoints.ground_viewpoint``: standoff, body radius, line of sight past the
+  mission's obstacle layer), then from the second attempt's viewpoint (another side),
+
+through the shipped models and calibrations exactly as a mission does
+(``mission.session.build_pipeline``). Each look's outcome is the best decided sighting
+within the 2.5 m merge radius whose ground point is known to within it (the sighting
+ledger's rules): a certified ``person``, an abstention whose set holds ``person``
+(a request), another decision, or nothing. Prints, per view, the share of looks with
+each outcome, for people and for distractors, and per target the share the drone's 8
+looks or the quadruped's 2 looks certified as a person.
+
+    PYTHONPATH=. python bench/closer_look.py [--worlds 8] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
+
+import numpy as np  # noqa: E402
+from shapely.geometry import Point  # noqa: E402
+
+from fleet.geo import bearing_deg  # noqa: E402
+from fleet.routing_costs import Site, TravelModel  # noqa: E402
+from fleet.tasks import Robot, RobotKind  # noqa: E402
+from fleet.viewpoints import ground_viewpoint  # noqa: E402
+from mission.decisions import DecisionKind  # noqa: E402
+from mission.session import System, build_pipeline  # noqa: E402
+from mission.sim_wiring import SimCameras  # noqa: E402
+from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
+from perception.types import Frame, View  # noqa: E402
+from sim.appearance import FrameLook  # noqa: E402
+from sim.camera import ground_camera  # noqa: E402
+from sim.layout import seeded_world  # noqa: E402
+from sim.truth import observe  # noqa: E402
+from tests.perception.simframes import perception_camera  # noqa: E402
+
+MISSIONS = ("missions/construction-site", "missions/brush-area")
+#: World seeds far from the missions' own (7, 11) and the datasets' (101-303).
+SEED0 = 70_000
+MERGE_M = 2.5
+OUTCOMES = ("certified person", "request (set has person)", "other decision", "nothing")
+CERT, REQUEST = OUTCOMES[0], OUTCOMES[1]
+NO_VIEW = "no viewpoint"
+
+
+def _outcome(sightings, target) -> str:
+    best = 3
+    for s in sightings:
+        if math.dist(s.point_en, target) > MERGE_M or not s.position_error_m <= MERGE_M:
+            continue
+        d = s.decision
+        if d.kind is DecisionKind.CERTIFIED and d.label == "person":
+            rank = 0
+        elif d.kind is DecisionKind.ABSTAINED and (
+            "person" in d.prediction_set or d.top_label == "person"
+        ):
+            rank = 1
+        else:
+            rank = 2
+        best = min(best, rank)
+    return OUTCOMES[best]
+
+
+def _frame(rgb, cam, view: View, fid: str) -> Frame:
+    pc = perception_camera(cam)
+    return Frame(
+        image_bgr=np.ascontiguousarray(rgb[:, :, ::-1]),
+        view=view,
+        pose=pc.pose,
+        intrinsics=pc.intrinsics,
+        frame_id=fid,
+    )
+
+
+@dataclass(frozen=True)
+class Target:
+    """One thing looked at and the outcome of every look."""
+
+    kind: str  # person, distractor, clutter
+    aerial: tuple[str, ...]  # the 8 sweep views
+    ground: tuple[str, ...]  # the quadruped's looks ("no viewpoint" when it had none)
+
+
+def _targets(world) -> list[tuple[str, tuple[float, float]]]:
+    people = [(p.east_m, p.north_m) for p in world.people]
+    out = [("person", q) for q in people]
+    out += [("distractor", (d.east_m, d.north_m)) for d in world.distractors]
+    for o in world.occluders:  # signs, rocks, small bushes, poles, cones, ...
+        c = o.footprint.centroid
+        if not o.is_occlusion and all(math.dist((c.x, c.y), q) > MERGE_M for q in people):
+            out.append(("clutter", (c.x, c.y)))
+    return out
+
+
+def run(worlds: int, threads: int) -> list[Target]:
+    out: list[Target] = []
+    looks_seed = itertools.count(SEED0)
+    for m, mdir in enumerate(MISSIONS):
+        base = load_mission(Path(mdir))
+        uav = next(r for r in base.aerial if isinstance(r, AerialRobotSpec))
+        ugv = next(r for r in base.ground if isinstance(r, GroundRobotSpec))
+        pipe = build_pipeline(base, System.COGLANCE, threads=threads)
+        site = Site(fence=base.geofence, obstacles=base.obstacles)
+        robot = Robot(
+            robot_id=ugv.robot_id,
+            kind=RobotKind.GROUND,
+            position_en=ugv.start_en,
+            speed_m_s=ugv.cruise_speed_m_s,
+            hold_s=ugv.hold_s,
+            standoff_m=ugv.standoff_m,
+            body_radius_m=ugv.body_radius_m,
+        )
+        planner = TravelModel(site).planner(robot)
+        for w in range(worlds):
+            spec = replace(base, world=replace(base.world, seed=SEED0 + 1000 * m + w))
+            world = seeded_world(spec)
+            cams = SimCameras(world, seed=SEED0 + 1000 * m + w)
+            for kind, t in _targets(world):
+                aerial = []
+                for k in range(8):
+                    b = 45.0 * k
+                    e = t[0] + uav.sweep_radius_m * math.sin(math.radians(b))
+                    n = t[1] + uav.sweep_radius_m * math.cos(math.radians(b))
+                    fid, rgb, cam = cams.render_aerial(
+                        e_m=e,
+                        n_m=n,
+                        alt_m=uav.sweep_alt_m,
+                        yaw_deg=bearing_deg((e, n), t),
+                        pitch_deg=uav.camera_pitch_deg,
+                    )
+                    res = pipe.process(_frame(rgb, cam, View.AERIAL, fid), robot_id="uav", time_s=0)
+                    aerial.append(_outcome(res.sightings, t))
+                disc = Point(t).buffer(0.5, quad_segs=4)
+                seen: list[tuple[float, float]] = []
+                ground = []
+                for _attempt in range(2):
+                    gv = ground_viewpoint(
+                        disc,
+                        t,
+                        robot,
+                        ground=planner,
+                        obstacles=site.obstacles,
+                        start_en=seen[-1] if seen else ugv.start_en,
+                        looked_from=seen,
+                    )
+                    if gv.viewpoint is None:
+                        ground.append(NO_VIEW)
+                        continue
+                    vp = gv.viewpoint
+                    seen.append(vp.en)
+                    cam = ground_camera(
+                        vp.e_m, vp.n_m, height_m=ugv.camera_height_m, yaw_deg=vp.yaw_deg
+                    )
+                    rendered, _truth = observe(world, cam, FrameLook.sample(next(looks_seed)))
+                    res = pipe.process(
+                        _frame(rendered.rgb, cam, View.GROUND, "g"), robot_id="spot", time_s=0
+                    )
+                    ground.append(_outcome(res.sightings, t))
+                out.append(Target(kind=kind, aerial=tuple(aerial), ground=tuple(ground)))
+    return out
+
+
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion ``k / n``."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return c - h, c + h
+
+
+def _share(xs: list[bool]) -> str:
+    return f"{np.mean(xs):.2f}" if xs else "—"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--worlds", type=int, default=8, help="worlds per example mission (8)")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    targets = run(args.worlds, args.threads)
+    kinds = ("person", "distractor", "clutter")
+    print(
+        f"closer look: {2 * args.worlds} worlds like the example missions, shipped models; "
+        f"targets: " + ", ".join(f"{sum(t.kind == k for t in targets)} {k}" for k in kinds)
+    )
+    cols = (*OUTCOMES, NO_VIEW)
+    print()
+    print(f"| target | look | looks | {' | '.join(cols)} |")
+    print("|---|---|---:|" + "---:|" * len(cols))
+    for k in kinds:
+        of_k = [t for t in targets if t.kind == k]
+        for view, lst in (
+            ("drone, each sweep view", [o for t in of_k for o in t.aerial]),
+            ("quadruped, first look", [t.ground[0] for t in of_k]),
+            ("quadruped, second look (other side)", [t.ground[1] for t in of_k]),
+        ):
+            if lst:
+                row = " | ".join(f"{lst.count(c) / len(lst):.2f}" for c in cols)
+                print(f"| {k} | {view} | {len(lst)} | {row} |")
+    print()
+    print(
+        "| look | looks that certified a person | not at a person | precision "
+        "(95 % Wilson interval) |"
+    )
+    print("|---|---:|---:|---:|")
+    for view, pick in (
+        ("drone, each sweep view", lambda t: t.aerial),
+        ("quadruped, each look", lambda t: t.ground),
+    ):
+        hits = [t.kind == "person" for t in targets for o in pick(t) if o == CERT]
+        lo, hi = _wilson(sum(hits), len(hits))
+        print(
+            f"| {view} | {len(hits)} | {len(hits) - sum(hits)} | {_share(hits)} "
+            f"({lo:.2f}–{hi:.2f}) |"
+        )
+    print()
+    print(
+        "| target | the drone's 8 views | targets | drone certified a person "
+        "(in ≥ 1 view / in ≥ 2 views) | quadruped's 2 looks certified a person |"
+    )
+    print("|---|---|---:|---:|---:|")
+    for k in kinds:
+        of_k = [t for t in targets if t.kind == k]
+        for what, sel in (
+            ("all", of_k),
+            (
+                "no certified person, a request raised",
+                [t for t in of_k if CERT not in t.aerial and REQUEST in t.aerial],
+            ),
+            ("no certified person", [t for t in of_k if CERT not in t.aerial]),
+        ):
+            one = _share([t.aerial.count(CERT) >= 1 for t in sel])
+            two = _share([t.aerial.count(CERT) >= 2 for t in sel])
+            print(
+                f"| {k} | {what} | {len(sel)} | {one} / {two} | "
+                f"{_share([CERT in t.ground for t in sel])} |"
+            )
+    print()
+    print("| finds (targets certified as a person) | people | distractors | clutter | precision |")
+    print("|---|---:|---:|---:|---:|")
+    for what, ok in (
+        ("drone, in ≥ 1 of 8 views (the paper's rule)", lambda t: t.aerial.count(CERT) >= 1),
+        (
+            "drone, in ≥ 2 of 8 views (a two-frame rule; not used)",
+            lambda t: t.aerial.count(CERT) >= 2,
+        ),
+        ("quadruped, in either of its 2 looks", lambda t: CERT in t.ground),
+    ):
+        n = {k: sum(ok(t) for t in targets if t.kind == k) for k in kinds}
+        tot = sum(n.values())
+        prec = f"{n['person'] / tot:.2f}" if tot else "—"
+        print(f"| {what} | {n['person']} | {n['distractor']} | {n['clutter']} | {prec} |")
+
+
+if __name__ == "__main__":
+    main()
