@@ -9,6 +9,7 @@ ground truth.
 from __future__ import annotations
 
 import json
+import math
 import statistics
 from collections.abc import Sequence
 from pathlib import Path
@@ -115,6 +116,7 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
                 "raised_confidence": round(r.raised_by.decision.confidence, 4),
                 "status": r.status.value,
                 "attempts": r.attempts,
+                "looked_from_en": [[round(c, 2) for c in q] for q in r.looked_from_en],
                 "resolved_by": None if r.resolved_by is None else r.resolved_by.robot_id,
                 "resolved_view": None if r.resolved_by is None else r.resolved_by.view,
             }
@@ -406,6 +408,7 @@ def write_report(
                 "confidence",
                 "status",
                 "ground visits",
+                "looked from (m away)",
                 "settled by",
             ],
             [
@@ -417,6 +420,8 @@ def write_report(
                     r["raised_confidence"],
                     r["status"],
                     r["attempts"],
+                    ", ".join(f"{math.dist(q, r['point_en']):.1f}" for q in r["looked_from_en"])
+                    or "—",
                     None
                     if r["resolved_by"] is None
                     else f"{r['resolved_by']} ({r['resolved_view']})",

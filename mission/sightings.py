@@ -422,10 +422,18 @@ class SightingLedger:
         req.attempts += 1
         if req.attempts >= self.max_attempts:
             req.status = RequestStatus.UNRESOLVED
+            looks = req.looked_from_en
+            seen = (
+                f" (looked from {len(looks)} stand{'s' if len(looks) != 1 else ''}, "
+                + ", ".join(f"{math.dist(q, req.point_en):.1f}" for q in looks)
+                + " m away; no certified answer)"
+                if looks
+                else " (no frame from it)"
+            )
             return LedgerEvent(
                 kind="resolved",
                 ref=request_id,
-                detail=f"unresolved after {req.attempts} ground visits",
+                detail=f"unresolved after {req.attempts} ground visits{seen}",
             )
         return LedgerEvent(
             kind="request", ref=request_id, detail=f"attempt {req.attempts + 1} (closer look)"

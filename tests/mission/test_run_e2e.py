@@ -164,6 +164,7 @@ def test_an_uncertain_sighting_sent_the_ground_robot_and_was_resolved(crowded) -
     for e in closed:
         if str(e["detail"]).startswith("unresolved after"):
             assert "spot" in visited.get(f"req-{e['ref']}", set()), e
+            assert "looked from" in e["detail"], e  # where its camera stood is on record
     statuses = {r["id"]: r["status"] for r in res.data["requests"]}
     assert all(statuses[e["ref"]] in ("found", "clear", "unresolved") for e in closed)
 

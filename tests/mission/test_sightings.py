@@ -237,3 +237,9 @@ def test_a_request_retried_after_a_look_carries_where_it_was_looked_at_from(tmp_
     assert retry.task_id != task.task_id and retry.looked_from_en == (first.en,)
     second = view(retry, first.en)  # from where the robot stands now
     assert second.fresh and math.dist(second.viewpoint.en, first.en) > 2.0
+    # nothing settled it from there either: closed, saying where it was looked from
+    led.looked(rid, second.viewpoint.en)
+    ev = led.visited(rid)
+    assert ev.kind == "resolved" and led.requests[rid].status is RequestStatus.UNRESOLVED
+    d1 = math.dist(first.en, (15.0, 20.0))
+    assert f"looked from 2 stands, {d1:.1f}, " in ev.detail and "no certified answer" in ev.detail
