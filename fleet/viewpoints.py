@@ -483,34 +483,35 @@ def ground_viewpoint(
         raise PlanningError(f"fresh_angle_deg must be >= 0 degrees, got {fresh_angle_deg}")
     seen = [bearing_deg(t, q) for q in looked_from if math.dist(t, q[:2]) > 1e-6]
     reason = "no candidate point around the footprint is clear of obstacles inside the fence"
-    passes = (True, False) if seen else (False,)
-    for fresh_only in passes:
-        for d in standoffs:
-            got = _ring_choice(
-                footprint,
-                t,
-                float(d),
-                candidates,
-                samples,
-                ground,
-                sight,
-                start_en,
-                seen if fresh_only else [],
-                fresh_angle_deg,
-                _FRESH_MIN_SIGHT if fresh_only else 0.0,
-            )
-            if isinstance(got, str):
-                reason = got if got else reason
+    rings: dict[float, tuple[np.ndarray, np.ndarray] | None] = {}  # each ring seen once
+    for fresh_only in (True, False) if seen else (False,):
+        for d in map(float, standoffs):
+            if d not in rings:
+                rings[d] = _ring(footprint, t, d, candidates, samples, ground, sight)
+            ring = rings[d]
+            if ring is None:
                 continue
-            p, frac, approach = got
+            cands, frac = ring
+            if fresh_only:
+                b = np.degrees(np.arctan2(cands[:, 0] - t[0], cands[:, 1] - t[1]))
+                keep = np.all([_angle_apart(b, a) >= fresh_angle_deg for a in seen], axis=0)
+                cands, frac = cands[keep], frac[keep]
+                if not len(cands):
+                    continue
+            got = _pick(cands, frac, ground, start_en, _FRESH_MIN_SIGHT if fresh_only else 0.0)
+            if isinstance(got, str):
+                reason = got
+                continue
+            k, approach = got
+            p = (float(cands[k, 0]), float(cands[k, 1]))
             vp = Viewpoint(
                 e_m=p[0], n_m=p[1], alt_m=0.0, yaw_deg=bearing_deg(p, t), hold_s=robot.hold_s
             )
             fresh = all(_angle_apart(bearing_deg(t, p), b) >= fresh_angle_deg for b in seen)
             return GroundView(
                 viewpoint=vp,
-                standoff_m=float(d),
-                line_of_sight=frac,
+                standoff_m=d,
+                line_of_sight=float(frac[k]),
                 approach_m=approach,
                 fresh=fresh,
             )
@@ -525,12 +526,12 @@ def ground_viewpoint(
 _FRESH_MIN_SIGHT = 0.5
 
 
-def _angle_apart(a_deg: float, b_deg: float) -> float:
+def _angle_apart(a_deg, b_deg):  # floats or numpy arrays
     """Smallest angle between two bearings, degrees in ``[0, 180]``."""
     return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
 
 
-def _ring_choice(
+def _ring(
     footprint: Polygon,
     t: tuple[float, float],
     d: float,
@@ -538,35 +539,32 @@ def _ring_choice(
     samples: np.ndarray,
     ground: PathPlanner,
     sight: SightIndex,
-    start_en: Sequence[float],
-    avoid_bearings_deg: Sequence[float],
-    fresh_angle_deg: float,
-    min_sight: float,
-) -> tuple[tuple[float, float], float, float] | str:
-    """The best candidate on one standoff ring: ``(point, line of sight, approach)``,
-    or why there is none (``""``: no free candidate; the caller keeps its reason).
-    Candidates seeing no more than ``min_sight`` of the samples do not count."""
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The free candidates on the standoff ring ``d`` and the share of the samples each
+    sees, or ``None`` when none is free."""
     grown = footprint.buffer(d, quad_segs=8).exterior
     fr = np.linspace(0, 1, candidates, endpoint=False)
     cands = np.array(
         [(p.x, p.y) for p in shapely.line_interpolate_point(grown, fr, normalized=True)]
     )
-    if avoid_bearings_deg:
-        b = np.degrees(np.arctan2(cands[:, 0] - t[0], cands[:, 1] - t[1])) % 360.0
-        keep = np.ones(len(cands), bool)
-        for a in avoid_bearings_deg:
-            keep &= np.abs((b - a + 180.0) % 360.0 - 180.0) >= fresh_angle_deg
-        cands = cands[keep]
-        if not len(cands):
-            return ""
     free = ground.is_free(cands)
     if not free.any():
-        return ""
+        return None
     cands = cands[free]
-    frac = _line_of_sight(cands, samples, sight.blockers(footprint, t, d))
-    # The choice is the most-seeing reachable candidate, then the shortest approach
-    # (then the first). Approaches are computed best-seeing group first, and only
-    # as far as needed.
+    return cands, _line_of_sight(cands, samples, sight.blockers(footprint, t, d))
+
+
+def _pick(
+    cands: np.ndarray,
+    frac: np.ndarray,
+    ground: PathPlanner,
+    start_en: Sequence[float],
+    min_sight: float,
+) -> tuple[int, float] | str:
+    """``(index, approach length)`` of the most-seeing reachable candidate, then the
+    shortest approach (then the first), among those seeing more than ``min_sight``; or
+    why there is none. Approaches are computed best-seeing group first, and only as far
+    as needed."""
     level = np.round(frac, 9)
     approach = np.full(len(cands), np.nan)
     for lev in np.unique(level[level > min_sight])[::-1]:
@@ -575,7 +573,7 @@ def _ring_choice(
         ok = grp[np.isfinite(approach[grp])]
         if len(ok):
             k = int(ok[np.lexsort((ok, approach[ok]))[0]])
-            return (float(cands[k, 0]), float(cands[k, 1])), float(frac[k]), float(approach[k])
+            return k, float(approach[k])
     rest = np.flatnonzero(np.isnan(approach))
     if len(rest):
         approach[rest] = ground.distances([start_en[:2]], cands[rest])[0]

@@ -9,7 +9,6 @@ ground truth.
 from __future__ import annotations
 
 import json
-import math
 import statistics
 from collections.abc import Sequence
 from pathlib import Path
@@ -117,6 +116,7 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
                 "status": r.status.value,
                 "attempts": r.attempts,
                 "looked_from_en": [[round(c, 2) for c in q] for q in r.looked_from_en],
+                "look_distances_m": [round(m, 1) for m in r.look_distances_m],
                 "resolved_by": None if r.resolved_by is None else r.resolved_by.robot_id,
                 "resolved_view": None if r.resolved_by is None else r.resolved_by.view,
             }
@@ -420,8 +420,7 @@ def write_report(
                     r["raised_confidence"],
                     r["status"],
                     r["attempts"],
-                    ", ".join(f"{math.dist(q, r['point_en']):.1f}" for q in r["looked_from_en"])
-                    or "—",
+                    ", ".join(f"{m:.1f}" for m in r["look_distances_m"]) or "—",
                     None
                     if r["resolved_by"] is None
                     else f"{r['resolved_by']} ({r['resolved_view']})",

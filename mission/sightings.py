@@ -125,6 +125,11 @@ class ActiveRequest:
         return self.status is RequestStatus.OPEN
 
     @property
+    def look_distances_m(self) -> list[float]:
+        """How far from the request's point the camera stood for each look."""
+        return [math.dist(q, self.point_en) for q in self.looked_from_en]
+
+    @property
     def task_request_id(self) -> str:
         """The id the planner's node uses (changes per attempt, so a re-visit is new)."""
         return self.request_id if self.attempts == 0 else f"{self.request_id}.{self.attempts}"
@@ -422,12 +427,12 @@ class SightingLedger:
         req.attempts += 1
         if req.attempts >= self.max_attempts:
             req.status = RequestStatus.UNRESOLVED
-            looks = req.looked_from_en
+            dists = req.look_distances_m
             seen = (
-                f" (looked from {len(looks)} stand{'s' if len(looks) != 1 else ''}, "
-                + ", ".join(f"{math.dist(q, req.point_en):.1f}" for q in looks)
+                f" (looked from {len(dists)} stand{'s' if len(dists) != 1 else ''}, "
+                + ", ".join(f"{m:.1f}" for m in dists)
                 + " m away; no certified answer)"
-                if looks
+                if dists
                 else " (no frame from it)"
             )
             return LedgerEvent(
