@@ -38,9 +38,9 @@ from shapely.geometry import Point  # noqa: E402
 
 from fleet.geo import bearing_deg  # noqa: E402
 from fleet.routing_costs import Site, TravelModel  # noqa: E402
-from fleet.tasks import Robot, RobotKind  # noqa: E402
 from fleet.viewpoints import ground_viewpoint  # noqa: E402
 from mission.decisions import DecisionKind  # noqa: E402
+from mission.runner import ground_robot  # noqa: E402
 from mission.session import System, build_pipeline  # noqa: E402
 from mission.sim_wiring import SimCameras  # noqa: E402
 from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
@@ -118,15 +118,7 @@ def run(worlds: int, threads: int) -> list[Target]:
         ugv = next(r for r in base.ground if isinstance(r, GroundRobotSpec))
         pipe = build_pipeline(base, System.COGLANCE, threads=threads)
         site = Site(fence=base.geofence, obstacles=base.obstacles)
-        robot = Robot(
-            robot_id=ugv.robot_id,
-            kind=RobotKind.GROUND,
-            position_en=ugv.start_en,
-            speed_m_s=ugv.cruise_speed_m_s,
-            hold_s=ugv.hold_s,
-            standoff_m=ugv.standoff_m,
-            body_radius_m=ugv.body_radius_m,
-        )
+        robot = ground_robot(ugv, position_en=ugv.start_en)
         planner = TravelModel(site).planner(robot)
         for w in range(worlds):
             spec = replace(base, world=replace(base.world, seed=SEED0 + 1000 * m + w))

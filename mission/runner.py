@@ -186,6 +186,19 @@ def _robot_kind(spec_kind: str) -> RobotKind:
     return RobotKind.AERIAL if spec_kind == "aerial" else RobotKind.GROUND
 
 
+def ground_robot(spec: GroundRobotSpec, *, position_en: tuple[float, float]) -> Robot:
+    """The planner's model of the quadruped of ``spec``, standing at ``position_en``."""
+    return Robot(
+        robot_id=spec.robot_id,
+        kind=RobotKind.GROUND,
+        position_en=position_en,
+        speed_m_s=spec.cruise_speed_m_s,
+        hold_s=spec.hold_s,
+        standoff_m=spec.standoff_m,
+        body_radius_m=spec.body_radius_m,
+    )
+
+
 class MissionRunner:
     """Runs one mission end to end.
 
@@ -616,17 +629,7 @@ class MissionRunner:
         if self.ugv is not None and not self.ground_degraded:
             gs = self.ground_status
             gen = (gs.e_m, gs.n_m) if gs is not None and gs.e_m is not None else self.ugv.start_en
-            out.append(
-                Robot(
-                    robot_id=self.ugv.robot_id,
-                    kind=RobotKind.GROUND,
-                    position_en=gen,
-                    speed_m_s=self.ugv.cruise_speed_m_s,
-                    hold_s=self.ugv.hold_s,
-                    standoff_m=self.ugv.standoff_m,
-                    body_radius_m=self.ugv.body_radius_m,
-                )
-            )
+            out.append(ground_robot(self.ugv, position_en=gen))
         return out
 
     def _drone_budget_s(self) -> float | None:
@@ -1015,6 +1018,11 @@ class MissionRunner:
 
     async def _on_drone_reached(self, seq: int) -> bool:
         assert self.watch.mission is not None
+        if self.drone_home:
+            # sent home: its tasks were handed over or reported unresolved already; an
+            # item the vehicle reports reaching while the return is being commanded is
+            # neither a visit nor a survey frame
+            return False
         it = self.watch.mission[seq]
         if it.role is not ItemRole.SWEEP or it.task_id is None:
             return False
