@@ -16,7 +16,7 @@ from typing import Any
 
 from fleet.mission_plan import save_mission_plan
 from mission.runner import MissionRunner
-from mission.scoring import RunScore, TruthPerson
+from mission.scoring import FIND_RADIUS_M, RunScore, TruthPerson
 
 __all__ = ["LABEL_COLOURS", "summary_data", "write_map", "write_report"]
 
@@ -147,7 +147,18 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
     }
     if score is not None:
         data["score"] = score.as_dict()
+        # the standing finds were scored in ledger order: what each was put on
+        on = iter(score.find_objects)
+        for f in data["finds"]:
+            if f["standing"]:
+                f["in_world"] = next(on, None)
     return data
+
+
+def _in_world(find: dict[str, Any]) -> str:
+    if not find["standing"]:
+        return "(not reported)"
+    return find.get("in_world") or "nothing"
 
 
 def write_map(
@@ -357,7 +368,11 @@ def write_report(
                 ["allocated correctly (decision = true label; abstained = both)", sc["allocated"]],
                 ["resolved (visited by the platforms its label needs)", sc["resolved"]],
                 ["people found / present", f"{sc['people_found']} / {sc['people']}"],
-                ["false finds", sc["false_finds"]],
+                [
+                    "false finds (on a distractor, clutter or nothing; of them beside a "
+                    "person they were not on)",
+                    f"{sc['false_finds']} ({sc['false_finds_near_people']})",
+                ],
                 ["planned occlusions matching no true one", sc["tracks_unmatched"]],
             ],
         )
@@ -371,8 +386,10 @@ def write_report(
         )
     lines += ["", "## Certified people", ""]
     if data["finds"]:
+        world = score is not None
         lines += _md_table(
-            ["id", "position (E, N m)", "by", "view", "confidence", "guarantee", "status"],
+            ["id", "position (E, N m)", "by", "view", "confidence", "guarantee", "status"]
+            + ([f"in the world (nearest within {FIND_RADIUS_M:g} m)"] if world else []),
             [
                 [
                     f["id"],
@@ -392,6 +409,7 @@ def write_report(
                         else ""
                     ),
                 ]
+                + ([_in_world(f)] if world else [])
                 for f in data["finds"]
             ],
         )

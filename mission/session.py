@@ -216,12 +216,13 @@ async def _run(
         if sim is not None:
             from mission.sim_wiring import world_truth
 
-            occ, people = world_truth(sim.world)
+            occ, people, others = world_truth(sim.world)
             score = score_run(
                 occ,
                 planned_occlusions(runner),
                 people,
                 [f.point_en for f in runner.ledger.people()],
+                others=others,
             )
         data = write_report(runner, run_dir, score=score, people=people)
         return RunResult(run_dir=run_dir, summary=summary, data=data, score=score)

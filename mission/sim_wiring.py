@@ -24,7 +24,7 @@ import numpy as np
 from coglance.errors import CoGlanceError, SimulationError
 from coglance.labels import PLATFORM_LABELS
 from fleet.ground_agent import CameraIntrinsics as AgentIntrinsics
-from mission.scoring import TruthOcclusion, TruthPerson
+from mission.scoring import TruthObject, TruthOcclusion, TruthPerson
 from mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
 from perception.georef import georeference_detection, georeference_occlusion
 from perception.types import (
@@ -327,8 +327,12 @@ class TruthDetections:
         return out
 
 
-def world_truth(world: World) -> tuple[list[TruthOcclusion], list[TruthPerson]]:
-    """The world's occlusions (inside the fence) and people, as plain scoring records."""
+def world_truth(
+    world: World,
+) -> tuple[list[TruthOcclusion], list[TruthPerson], list[TruthObject]]:
+    """The world's occlusions (inside the fence), its people, and what a detector may
+    take for a person (distractors; clutter that hides nothing: signs, rocks, cones,
+    ...), as plain scoring records."""
     occ = [
         TruthOcclusion(
             occlusion_id=o.occluder_id, footprint=o.footprint, label=o.label, kind=o.kind
@@ -342,4 +346,18 @@ def world_truth(world: World) -> tuple[list[TruthOcclusion], list[TruthPerson]]:
         )
         for p in world.people
     ]
-    return occ, people
+    others = [
+        TruthObject(object_id=d.distractor_id, point_en=(d.east_m, d.north_m), kind=d.kind.value)
+        for d in world.distractors
+    ]
+    others += [
+        TruthObject(
+            object_id=o.occluder_id,
+            point_en=(o.footprint.centroid.x, o.footprint.centroid.y),
+            kind=o.kind.value,
+            footprint=o.footprint,
+        )
+        for o in world.occluders
+        if not o.is_occlusion
+    ]
+    return occ, people, others

@@ -212,6 +212,14 @@ def test_the_run_directory_matches_the_log(demo) -> None:
     summary = json.loads((d / "summary.json").read_text())
     assert summary["plan_revisions"] == sum(e["type"] == "plan" for e in events)
     assert len(summary["finds"]) == sum(e["type"] == "find" for e in events)
+    # in simulation each reported find is scored by what it was put on in the world
+    sc = summary["score"]
+    standing = [f for f in summary["finds"] if f["standing"]]
+    assert all("in_world" in f for f in standing)
+    people = {f["in_world"] for f in standing if str(f["in_world"]).startswith("person-")}
+    assert sc["people_found"] == len(people)
+    assert sc["false_finds"] == sum(not str(f["in_world"]).startswith("person-") for f in standing)
+    assert 0 <= sc["false_finds_near_people"] <= sc["false_finds"]
     assert len(summary["requests"]) == len({e["ref"] for e in events if e["type"] == "request"})
     plan = json.loads((d / "mission.plan").read_text())
     assert plan["fileType"] == "Plan" and plan["mission"]["items"]

@@ -14,7 +14,13 @@ from coglance.labels import PlatformLabel
 from fleet.mavlink_mission import ItemRole, MavCmd, validate_mission
 from mission.decisions import ArgmaxCertifier, DecisionKind, ExactCertifier, TwoStageCertifier
 from mission.events import EventLog, read_events
-from mission.scoring import PlannedOcclusion, TruthOcclusion, TruthPerson, score_run
+from mission.scoring import (
+    PlannedOcclusion,
+    TruthObject,
+    TruthOcclusion,
+    TruthPerson,
+    score_run,
+)
 from mission.spec import load_mission
 from mission.survey import SURVEY_TASK, SurveyParams, survey_mission, survey_points
 from tests.conftest import MISSIONS
@@ -138,6 +144,40 @@ def test_scoring_counts_detected_allocated_resolved_and_people() -> None:
     assert (s.detected, s.allocated, s.resolved) == (3, 2, 2)
     assert s.people_found == 1 and s.false_finds == 1 and s.tracks_unmatched == 1
     assert s.per_label["either"] == {"total": 2, "detected": 1, "allocated": 0, "resolved": 1}
+
+
+def test_a_find_is_put_on_the_nearest_person_or_object_not_just_near_a_person() -> None:
+    people = [
+        TruthPerson(person_id="hidden", point_en=(0.0, 0.0)),  # inside a thicket
+        TruthPerson(person_id="open", point_en=(20.0, 0.0)),
+    ]
+    others = [
+        TruthObject(object_id="rock", point_en=(2.0, 0.5), kind="rock"),
+        TruthObject(object_id="sign", point_en=(21.5, 0.0), kind="sign"),
+        # a long barrier: its outline, not its centre, is where a detector fires
+        TruthObject(
+            object_id="barrier",
+            point_en=(40.0, 5.0),
+            kind="barrier",
+            footprint=box(30.0, 4.8, 50.0, 5.2),
+        ),
+    ]
+    finds = [
+        (2.1, 0.4),  # on the rock, 2.2 m from the hidden person
+        (20.3, 0.0),  # on the open person, the sign 1.2 m away
+        (31.0, 5.5),  # beside the barrier's end, 9 m from its centre
+        (60.0, 60.0),  # on nothing
+    ]
+    s = score_run([], [], people, finds, others=others)
+    assert s.find_objects == ("rock", "open", "barrier", None)
+    assert s.people_found == 1 and s.false_finds == 3
+    assert s.false_finds_near_people == 1  # the rock find: a radius rule called it found
+    # without the objects, the old rule: anything within the radius of a person finds them
+    old = score_run([], [], people, finds)
+    assert old.people_found == 2 and old.false_finds == 2 and old.false_finds_near_people == 0
+    d = s.as_dict()
+    assert d["find_objects"] == ["rock", "open", "barrier", None]
+    assert d["false_finds_near_people"] == 1
 
 
 def test_event_log_lines_are_json_flushed_in_order(tmp_path) -> None:
