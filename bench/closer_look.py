@@ -1,7 +1,8 @@
 """Does the quadruped's closer look settle what the drone could not? (active perception)
 
 For worlds laid out like the example missions (their scenario, density and 8 people/ha;
-world seeds the missions do not use), every person and every distractor is looked at
+world seeds the missions do not use), every person, distractor and piece of clutter
+(signs, rocks, cones, small bushes, ...) is looked at
 
 * by the drone, from the 8 points of a sweep round it (the mission's sweep radius,
   altitude and camera pitch, camera facing it), and
@@ -11,11 +12,13 @@ world seeds the missions do not use), every person and every distractor is looke
 
 through the shipped models and calibrations exactly as a mission does
 (``mission.session.build_pipeline``). Each look's outcome is the best decided sighting
-within the 2.5 m merge radius whose ground point is known to within it (the sighting
+put on the target (``mission.scoring.put_on``: the nearest person, distractor or
+clutter object within the 2.5 m merge radius, so a sighting of a rock beside a hidden
+person is the rock's) whose ground point is known to within that radius (the sighting
 ledger's rules): a certified ``person``, an abstention whose set holds ``person``
 (a request), another decision, or nothing. Prints, per view, the share of looks with
-each outcome, for people and for distractors, and per target the share the drone's 8
-looks or the quadruped's 2 looks certified as a person.
+each outcome, for people, distractors and clutter; per target the share the drone's 8
+looks or the quadruped's 2 looks certified as a person; and people by placement.
 
     PYTHONPATH=. python bench/closer_look.py [--worlds 8] [--threads 2]
 """
@@ -41,8 +44,9 @@ from fleet.routing_costs import Site, TravelModel  # noqa: E402
 from fleet.viewpoints import ground_viewpoint  # noqa: E402
 from mission.decisions import DecisionKind  # noqa: E402
 from mission.runner import ground_robot  # noqa: E402
+from mission.scoring import put_on  # noqa: E402
 from mission.session import System, build_pipeline  # noqa: E402
-from mission.sim_wiring import SimCameras  # noqa: E402
+from mission.sim_wiring import SimCameras, world_truth  # noqa: E402
 from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
 from perception.types import Frame, View  # noqa: E402
 from sim.appearance import FrameLook  # noqa: E402
@@ -60,11 +64,13 @@ CERT, REQUEST = OUTCOMES[0], OUTCOMES[1]
 NO_VIEW = "no viewpoint"
 
 
-def _outcome(sightings, target) -> str:
+def _outcome(sightings, target_id: str, people, others) -> str:
     best = 3
     for s in sightings:
-        if math.dist(s.point_en, target) > MERGE_M or not s.position_error_m <= MERGE_M:
+        if not s.position_error_m <= MERGE_M:
             continue
+        if put_on(s.point_en, people, others, MERGE_M) != target_id:
+            continue  # nearer to something else (a rock beside a hidden person, ...)
         d = s.decision
         if d.kind is DecisionKind.CERTIFIED and d.label == "person":
             rank = 0
@@ -94,18 +100,19 @@ class Target:
     """One thing looked at and the outcome of every look."""
 
     kind: str  # person, distractor, clutter
+    placement: str  # a person's (open, under-canopy, behind-screen, inside-thicket)
     aerial: tuple[str, ...]  # the 8 sweep views
     ground: tuple[str, ...]  # the quadruped's looks ("no viewpoint" when it had none)
 
 
-def _targets(world) -> list[tuple[str, tuple[float, float]]]:
-    people = [(p.east_m, p.north_m) for p in world.people]
-    out = [("person", q) for q in people]
-    out += [("distractor", (d.east_m, d.north_m)) for d in world.distractors]
-    for o in world.occluders:  # signs, rocks, small bushes, poles, cones, ...
-        c = o.footprint.centroid
-        if not o.is_occlusion and all(math.dist((c.x, c.y), q) > MERGE_M for q in people):
-            out.append(("clutter", (c.x, c.y)))
+def _targets(world) -> list[tuple[str, str, str, tuple[float, float]]]:
+    """(kind, id, placement, point) of every person, distractor and clutter object."""
+    _occ, people, others = world_truth(world)
+    out = [("person", p.person_id, p.placement, p.point_en) for p in people]
+    out += [
+        ("distractor" if o.footprint is None else "clutter", o.object_id, "", o.point_en)
+        for o in others
+    ]
     return out
 
 
@@ -124,7 +131,8 @@ def run(worlds: int, threads: int) -> list[Target]:
             spec = replace(base, world=replace(base.world, seed=SEED0 + 1000 * m + w))
             world = seeded_world(spec)
             cams = SimCameras(world, seed=SEED0 + 1000 * m + w)
-            for kind, t in _targets(world):
+            _occ, people, others = world_truth(world)
+            for kind, tid, placement, t in _targets(world):
                 aerial = []
                 for k in range(8):
                     b = 45.0 * k
@@ -138,7 +146,7 @@ def run(worlds: int, threads: int) -> list[Target]:
                         pitch_deg=uav.camera_pitch_deg,
                     )
                     res = pipe.process(_frame(rgb, cam, View.AERIAL, fid), robot_id="uav", time_s=0)
-                    aerial.append(_outcome(res.sightings, t))
+                    aerial.append(_outcome(res.sightings, tid, people, others))
                 disc = Point(t).buffer(0.5, quad_segs=4)
                 seen: list[tuple[float, float]] = []
                 ground = []
@@ -164,8 +172,12 @@ def run(worlds: int, threads: int) -> list[Target]:
                     res = pipe.process(
                         _frame(rendered.rgb, cam, View.GROUND, "g"), robot_id="spot", time_s=0
                     )
-                    ground.append(_outcome(res.sightings, t))
-                out.append(Target(kind=kind, aerial=tuple(aerial), ground=tuple(ground)))
+                    ground.append(_outcome(res.sightings, tid, people, others))
+                out.append(
+                    Target(
+                        kind=kind, placement=placement, aerial=tuple(aerial), ground=tuple(ground)
+                    )
+                )
     return out
 
 
@@ -261,6 +273,19 @@ def main() -> None:
         tot = sum(n.values())
         prec = f"{n['person'] / tot:.2f}" if tot else "—"
         print(f"| {what} | {n['person']} | {n['distractor']} | {n['clutter']} | {prec} |")
+    print()
+    print(
+        "| people, by where they are | people | drone certified (≥ 1 of 8 views) "
+        "| quadruped certified (either look) |"
+    )
+    print("|---|---:|---:|---:|")
+    people = [t for t in targets if t.kind == "person"]
+    for pl in sorted({t.placement for t in people}):
+        sel = [t for t in people if t.placement == pl]
+        print(
+            f"| {pl} | {len(sel)} | {_share([CERT in t.aerial for t in sel])} | "
+            f"{_share([CERT in t.ground for t in sel])} |"
+        )
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ __all__ = [
     "TruthOcclusion",
     "TruthPerson",
     "footprint_overlap",
+    "put_on",
     "score_run",
 ]
 
@@ -230,7 +231,7 @@ def score_run(
             )
         )
     finds = list(finds)
-    on = [_put_on(f, people, others, find_radius_m) for f in finds]
+    on = [put_on(f, people, others, find_radius_m) for f in finds]
     person_ids = {pp.person_id for pp in people}
     found = len(person_ids & set(on))
     false_at = [f for f, o in zip(finds, on, strict=True) if o not in person_ids]
@@ -257,11 +258,11 @@ def score_run(
     )
 
 
-def _put_on(
+def put_on(
     find: tuple[float, float],
     people: Sequence[TruthPerson],
     others: Sequence[TruthObject],
-    radius_m: float,
+    radius_m: float = FIND_RADIUS_M,
 ) -> str | None:
     """The id of the nearest person or object within ``radius_m`` of ``find`` (a person
     on a tie), or ``None``."""
