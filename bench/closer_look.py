@@ -48,12 +48,12 @@ from mission.scoring import put_on  # noqa: E402
 from mission.session import System, build_pipeline  # noqa: E402
 from mission.sim_wiring import SimCameras, world_truth  # noqa: E402
 from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
-from perception.types import Frame, View  # noqa: E402
+from perception.types import View  # noqa: E402
 from sim.appearance import FrameLook  # noqa: E402
 from sim.camera import ground_camera  # noqa: E402
 from sim.layout import seeded_world  # noqa: E402
 from sim.truth import observe  # noqa: E402
-from tests.perception.simframes import perception_camera  # noqa: E402
+from tests.perception.simframes import sim_frame  # noqa: E402
 
 MISSIONS = ("missions/construction-site", "missions/brush-area")
 #: World seeds far from the missions' own (7, 11) and the datasets' (101-303).
@@ -82,17 +82,6 @@ def _outcome(sightings, target_id: str, people, others) -> str:
             rank = 2
         best = min(best, rank)
     return OUTCOMES[best]
-
-
-def _frame(rgb, cam, view: View, fid: str) -> Frame:
-    pc = perception_camera(cam)
-    return Frame(
-        image_bgr=np.ascontiguousarray(rgb[:, :, ::-1]),
-        view=view,
-        pose=pc.pose,
-        intrinsics=pc.intrinsics,
-        frame_id=fid,
-    )
 
 
 @dataclass(frozen=True)
@@ -145,7 +134,9 @@ def run(worlds: int, threads: int) -> list[Target]:
                         yaw_deg=bearing_deg((e, n), t),
                         pitch_deg=uav.camera_pitch_deg,
                     )
-                    res = pipe.process(_frame(rgb, cam, View.AERIAL, fid), robot_id="uav", time_s=0)
+                    res = pipe.process(
+                        sim_frame(rgb, cam, View.AERIAL, fid), robot_id="uav", time_s=0
+                    )
                     aerial.append(_outcome(res.sightings, tid, people, others))
                 disc = Point(t).buffer(0.5, quad_segs=4)
                 seen: list[tuple[float, float]] = []
@@ -170,7 +161,7 @@ def run(worlds: int, threads: int) -> list[Target]:
                     )
                     rendered, _truth = observe(world, cam, FrameLook.sample(next(looks_seed)))
                     res = pipe.process(
-                        _frame(rendered.rgb, cam, View.GROUND, "g"), robot_id="spot", time_s=0
+                        sim_frame(rendered.rgb, cam, View.GROUND, "g"), robot_id="spot", time_s=0
                     )
                     ground.append(_outcome(res.sightings, tid, people, others))
                 out.append(

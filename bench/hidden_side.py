@@ -54,12 +54,12 @@ from mission.sim_wiring import SimCameras, truth_prediction, world_truth  # noqa
 from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
 from mission.survey import SurveyParams, survey_points  # noqa: E402
 from perception.georef import georeference_occlusion  # noqa: E402
-from perception.types import Frame, View  # noqa: E402
+from perception.types import View  # noqa: E402
 from sim.appearance import FrameLook  # noqa: E402
 from sim.camera import ground_camera  # noqa: E402
 from sim.layout import seeded_world  # noqa: E402
 from sim.truth import observe  # noqa: E402
-from tests.perception.simframes import perception_camera  # noqa: E402
+from tests.perception.simframes import sim_frame  # noqa: E402
 
 MISSIONS = ("missions/construction-site", "missions/brush-area")
 #: World seeds far from the missions' own (7, 11), the datasets' (101-303) and
@@ -77,17 +77,6 @@ class Look:
     visible: bool
     certified: bool
     walk_m: float | None  # None: no viewpoint
-
-
-def _frame(rgb, cam, view: View) -> Frame:
-    pc = perception_camera(cam)
-    return Frame(
-        image_bgr=np.ascontiguousarray(rgb[:, :, ::-1]),
-        view=view,
-        pose=pc.pose,
-        intrinsics=pc.intrinsics,
-        frame_id="g",
-    )
 
 
 def run(worlds: int, threads: int) -> tuple[list[Look], int]:
@@ -120,7 +109,7 @@ def run(worlds: int, threads: int) -> tuple[list[Look], int]:
                         pitch_deg=uav.camera_pitch_deg,
                     )  # fmt: skip
                     truth = cams.truths.pop(fid)
-                    frame = _frame(rgb, cam, View.AERIAL)
+                    frame = sim_frame(rgb, cam, View.AERIAL)
                     for ov in truth.occlusions:
                         if ov.label is None or ov.pixels < MIN_OCCLUDER_PX:
                             continue
@@ -173,7 +162,7 @@ def run(worlds: int, threads: int) -> tuple[list[Look], int]:
                     tv = next((t for t in truth.people if t.object_id == p.person_id), None)
                     visible = tv is not None and tv.visible_px >= VISIBLE * max(1, tv.full_px)
                     res = pipe.process(
-                        _frame(rendered.rgb, cam, View.GROUND), robot_id="spot", time_s=0
+                        sim_frame(rendered.rgb, cam, View.GROUND), robot_id="spot", time_s=0
                     )
                     certified = any(
                         s.decision.kind is DecisionKind.CERTIFIED

@@ -27,6 +27,7 @@ __all__ = [
     "SimFrame",
     "held_out_frames",
     "perception_camera",
+    "sim_frame",
     "true_box_ground_error_m",
 ]
 
@@ -61,6 +62,18 @@ def perception_camera(cam: SimCamera) -> Camera:
             pitch_deg=p.pitch_deg,
             roll_deg=p.roll_deg,
         ),
+    )
+
+
+def sim_frame(rgb: np.ndarray, cam: SimCamera, view: View, frame_id: str = "") -> Frame:
+    """A rendered RGB image from a simulator camera as the frame perception sees."""
+    pc = perception_camera(cam)
+    return Frame(
+        image_bgr=np.ascontiguousarray(rgb[:, :, ::-1]),
+        view=view,
+        pose=pc.pose,
+        intrinsics=pc.intrinsics,
+        frame_id=frame_id or None,
     )
 
 
