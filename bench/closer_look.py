@@ -94,9 +94,8 @@ class Target:
     ground: tuple[str, ...]  # the quadruped's looks ("no viewpoint" when it had none)
 
 
-def _targets(world) -> list[tuple[str, str, str, tuple[float, float]]]:
+def _targets(people, others) -> list[tuple[str, str, str, tuple[float, float]]]:
     """(kind, id, placement, point) of every person, distractor and clutter object."""
-    _occ, people, others = world_truth(world)
     out = [("person", p.person_id, p.placement, p.point_en) for p in people]
     out += [
         ("distractor" if o.footprint is None else "clutter", o.object_id, "", o.point_en)
@@ -121,7 +120,7 @@ def run(worlds: int, threads: int) -> list[Target]:
             world = seeded_world(spec)
             cams = SimCameras(world, seed=SEED0 + 1000 * m + w)
             _occ, people, others = world_truth(world)
-            for kind, tid, placement, t in _targets(world):
+            for kind, tid, placement, t in _targets(people, others):
                 aerial = []
                 for k in range(8):
                     b = 45.0 * k

@@ -48,7 +48,7 @@ from fleet.routing_costs import Site, TravelModel  # noqa: E402
 from fleet.viewpoints import SightIndex, ground_viewpoint  # noqa: E402
 from mission.decisions import DecisionKind  # noqa: E402
 from mission.runner import ground_robot  # noqa: E402
-from mission.scoring import put_on  # noqa: E402
+from mission.scoring import FIND_RADIUS_M, put_on  # noqa: E402
 from mission.session import System, build_pipeline  # noqa: E402
 from mission.sim_wiring import SimCameras, truth_prediction, world_truth  # noqa: E402
 from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
@@ -79,9 +79,8 @@ class Look:
     walk_m: float | None  # None: no viewpoint
 
 
-def run(worlds: int, threads: int) -> tuple[list[Look], int]:
-    looks: list[Look] = []
-    hidden_total = 0
+def run(worlds: int, threads: int) -> list[Look]:
+    looks: list[Look] = []  # (nearest side, hidden side) for each person in turn
     looks_seed = 0
     for m, mdir in enumerate(MISSIONS):
         base = load_mission(Path(mdir))
@@ -136,7 +135,6 @@ def run(worlds: int, threads: int) -> tuple[list[Look], int]:
                 cameras = seen_by.get(host.occluder_id)
                 if not cameras:
                     continue  # the survey did not show the occluder: nothing is planned
-                hidden_total += 1
                 footprint = nearest[host.occluder_id][1]
                 c = footprint.centroid
                 for rule in RULES:
@@ -167,12 +165,12 @@ def run(worlds: int, threads: int) -> tuple[list[Look], int]:
                     certified = any(
                         s.decision.kind is DecisionKind.CERTIFIED
                         and s.decision.label == "person"
-                        and s.position_error_m <= 2.5
+                        and s.position_error_m <= FIND_RADIUS_M
                         and put_on(s.point_en, people, others) == p.person_id
                         for s in res.sightings
                     )
                     looks.append(Look(p.placement.value, rule, visible, certified, gv.approach_m))
-    return looks, hidden_total
+    return looks
 
 
 def main() -> None:
@@ -180,9 +178,10 @@ def main() -> None:
     ap.add_argument("--worlds", type=int, default=20, help="worlds per example mission (20)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
-    looks, hidden = run(args.worlds, args.threads)
+    looks = run(args.worlds, args.threads)
+    people = len(looks) // len(RULES)
     print(
-        f"hidden side: {2 * args.worlds} worlds like the example missions; {hidden} people "
+        f"hidden side: {2 * args.worlds} worlds like the example missions; {people} people "
         "the survey did not show, behind or under an occluder it did show"
     )
     print()
