@@ -78,6 +78,10 @@ class DroneWatch:
         self.mission: AerialMission | None = None
         self._reached_done = -1
         self._tasks: list[asyncio.Task[Any]] = []
+        #: The first position beyond the fence the telemetry showed, and by how far:
+        #: kept until :meth:`check` reports it, so a breach the vehicle flies back from
+        #: while the controller is busy (re-planning, uploading) is not missed.
+        self._breach: tuple[tuple[float, float], float] | None = None
 
     # -- streams ----------------------------------------------------------------------
     async def _poses(self) -> None:
@@ -86,6 +90,11 @@ class DroneWatch:
             self.pose_wall = time.monotonic()
             pos = p.position
             if pos.e_m is not None and pos.n_m is not None:
+                en = (pos.e_m, pos.n_m)
+                if self._breach is None:
+                    d = self.fence.distance_to_boundary(en)
+                    if d < -self.fence_margin_m:
+                        self._breach = (en, -d)
                 tr = self.track
                 if not tr or math.dist(tr[-1][1:], (pos.e_m, pos.n_m)) > 0.5:
                     tr.append((self.clock(), pos.e_m, pos.n_m))
@@ -143,15 +152,12 @@ class DroneWatch:
                 f"{self.robot_id} left the mission by itself ({self.mode.value}; see the "
                 "vehicle's messages, e.g. a battery failsafe)",
             )
-        en = self.position_en
-        if en is not None:
-            d = self.fence.distance_to_boundary(en)
-            if d < -self.fence_margin_m:
-                raise Abort(
-                    Trigger.FENCE_BREACH,
-                    f"{self.robot_id} at ({en[0]:.1f} E, {en[1]:.1f} N) is {-d:.1f} m "
-                    "outside the geofence",
-                )
+        if self._breach is not None:
+            (e, n), out_m = self._breach
+            raise Abort(
+                Trigger.FENCE_BREACH,
+                f"{self.robot_id} at ({e:.1f} E, {n:.1f} N) was {out_m:.1f} m outside the geofence",
+            )
 
     def flying(self, mission: AerialMission, *, first_index: int) -> None:
         """A new mission was started (or replaced in flight) at ``first_index``."""
