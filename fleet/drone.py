@@ -21,11 +21,19 @@ What it does beyond forwarding calls, because PX4 needs it:
   at least :attr:`LinkOptions.settle_s` after the ack, and raises ``UploadRejected``
   naming the item if the vehicle says otherwise. Only then may a start be sent (PX4
   denies a start right after the ack).
-* **In-flight replacement** (:meth:`MavsdkDroneLink.replace_in_flight`): PX4 keeps its
-  old index (clamped) on an in-flight upload and ignores the items' ``current`` flag;
-  the link reads the vehicle's reported index and sets it with ``MISSION_SET_CURRENT``
-  when it must change (``MAV_CMD_DO_SET_MISSION_CURRENT`` is unsupported on PX4 1.16),
-  then confirms it on ``MISSION_CURRENT``.
+* **In-flight replacement** (:meth:`MavsdkDroneLink.replace_in_flight`): PX4 makes the
+  item flagged ``current`` in the upload current the moment the upload is accepted
+  (with none flagged it would keep its old index, on a leg nobody planned; an upload
+  identical to the flying mission changes nothing). The link flags the item to
+  continue at; if the vehicle flew on through the old mission while the upload ran,
+  it moves the index past the new mission's copies of what was flown with
+  ``MISSION_SET_CURRENT`` (``MAV_CMD_DO_SET_MISSION_CURRENT`` is unsupported on PX4
+  1.16). Confirmation is what PX4 reports: the first *position* item at or after the
+  index (DO items run at once and are never reported current).
+* **Progress per mission.** ``MissionProgress.reached_seq`` comes from
+  ``MISSION_CURRENT`` moving on within one mission (its ``mission_id``), not from
+  ``MISSION_ITEM_REACHED``, which names no mission and which PX4 keeps repeating for
+  the old mission after a replacement.
 * Every command sent is logged at INFO on ``fleet.drone``; MAVSDK's own log goes to the
   ``mavsdk`` logger.
 
@@ -47,7 +55,7 @@ import re
 import threading
 import time
 from collections.abc import AsyncIterator, Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from coglance.errors import LinkError, LinkTimeout, UploadRejected
@@ -63,6 +71,7 @@ from fleet.drone_types import (
     MissionProgress,
     MissionStatus,
     PositionSample,
+    ReplaceReport,
     StatusText,
     UploadReport,
 )
@@ -74,6 +83,8 @@ from fleet.mavlink_mission import (
     MissionType,
     compare_items,
     fence_items,
+    renumbered,
+    viewpoint_key,
 )
 from fleet.mission_transfer import Downloader, Outgoing, TransferOutcome, Uploader
 
@@ -90,6 +101,7 @@ __all__ = [
     "MissionProgress",
     "MissionStatus",
     "PositionSample",
+    "ReplaceReport",
     "StatusText",
     "UploadReport",
 ]
@@ -155,10 +167,20 @@ class _MissionCurrent:
 
 
 @dataclass
+class _Track:
+    """One mission's progress as ``MISSION_CURRENT`` shows it."""
+
+    current: int
+    done: int = -1  # the last index passed (-1: none)
+    jump: bool = False  # the next change of index is one we commanded
+
+
+@dataclass
 class _Watch:
     """State the MAVLink watchers keep (updated on the event loop)."""
 
     current: _MissionCurrent | None = None
+    tracks: dict[int, _Track] = field(default_factory=dict)  # mission_id -> progress
     currents: list[tuple[int, int, float]] = field(default_factory=list)  # seq, id, t
     reached: list[tuple[int, float]] = field(default_factory=list)
     acks: list[tuple[int, int, int, float]] = field(default_factory=list)  # type, mtype, id, t
@@ -205,6 +227,7 @@ class MavsdkDroneLink:
         self._active: Uploader | Downloader | None = None
         self._transfer_lock = threading.Lock()
         self._transfer_subs: list[Any] = []
+        self._sysid = 1
 
     # ---------------------------------------------------------------------------------
     # connection
@@ -239,6 +262,7 @@ class MavsdkDroneLink:
                 f"{self.robot_id}: no autopilot heartbeat on {url!r} within {timeout_s:g} s"
             )
         self._sdk, self._system = sdk, system
+        self._sysid = int(await system.get_system_id())  # PX4 SITL instance N is N + 1
         self._mission_raw = MissionRaw(system._system)
         self._action = Action(system._system)
         self._telemetry = TelemetryAsync(system)
@@ -310,13 +334,14 @@ class MavsdkDroneLink:
     def _on_message(self, name: str, f: dict[str, Any], now: float) -> None:
         w = self._watch
         if name == "MISSION_CURRENT":
-            w.current = _MissionCurrent(
+            w.current = c = _MissionCurrent(
                 seq=int(f.get("seq", 0)),
                 total=int(f.get("total", 65535)),
                 state=int(f.get("mission_state", 0)),
                 mission_id=int(f.get("mission_id", 0)),
                 time_s=now,
             )
+            _advance(w.tracks, c)
             w.currents.append((w.current.seq, w.current.mission_id, now))
             if len(w.currents) > 2000:
                 del w.currents[:1000]
@@ -383,7 +408,8 @@ class MavsdkDroneLink:
         c = self._watch.current
         if c is None:
             return None
-        reached = self._watch.reached[-1][0] if self._watch.reached else None
+        track = self._watch.tracks.get(c.mission_id)
+        reached = track.done if track is not None and track.done >= 0 else None
         task = vp = None
         m = self._mission
         if m is not None and 0 <= c.seq < len(m):
@@ -456,12 +482,16 @@ class MavsdkDroneLink:
         self._need()
         from mavsdk.plugins.mavlink_direct import MavlinkDirectResult, MavlinkMessage
 
-        fields: dict[str, Any] = {"target_system": 1, "target_component": 1, "command": command}
+        fields: dict[str, Any] = {
+            "target_system": self._sysid,
+            "target_component": 1,
+            "command": command,
+        }
         for i, v in enumerate(list(params) + [0.0] * (7 - len(params)), start=1):
             fields[f"param{i}"] = float(v) if math.isfinite(v) else None  # null = NaN
         msg = MavlinkMessage(
             message_name="COMMAND_LONG",
-            target_system_id=1,
+            target_system_id=self._sysid,
             target_component_id=1,
             fields_json=json.dumps(fields),
         )
@@ -577,16 +607,22 @@ class MavsdkDroneLink:
         n = len(self._mission) if self._mission is not None else None
         if index < 0 or (n is not None and index >= n):
             raise LinkError(f"{self.robot_id}: item {index} is outside the mission (0…{n})")
-        fields = {"target_system": 1, "target_component": 1, "seq": index}
+        fields = {"target_system": self._sysid, "target_component": 1, "seq": index}
         log.info("%s: -> set current item %d (MISSION_SET_CURRENT)", self.robot_id, index)
+        # PX4 runs DO items at once and reports the position item after them
+        want = self._mission.first_flown(index) if self._mission is not None else index
+        c = self._watch.current
+        track = None if c is None else self._watch.tracks.get(c.mission_id)
         t0 = time.monotonic()
         for _ in range(self.options.upload_attempts):
             sent = time.monotonic()
+            if track is not None:
+                track.jump = track.current != want
             self._send_direct(Outgoing("MISSION_SET_CURRENT", fields))
             with contextlib.suppress(LinkError):
-                await self._wait_current(index, since=sent, timeout_s=0.5)
+                await self._wait_current(want, since=sent, timeout_s=0.5)
                 return
-        await self._wait_current(index, since=t0)
+        await self._wait_current(want, since=t0)
 
     async def _wait_current(
         self,
@@ -603,9 +639,7 @@ class MavsdkDroneLink:
                 if t < since:
                     break
                 if seq == index and (mission_id is None or mid == mission_id):
-                    return  # (it may have moved on already: a DO item runs at once)
-            if any(s == index and t >= since for s, t in self._watch.reached):
-                return
+                    return
             await asyncio.sleep(0.01)
         c = self._watch.current
         got = "nothing" if c is None else f"item {c.seq}"
@@ -650,7 +684,7 @@ class MavsdkDroneLink:
             return  # closing: a late callback has nothing to answer
         msg = MavlinkMessage(
             message_name=out.name,
-            target_system_id=out.fields.get("target_system", 1),
+            target_system_id=out.fields.get("target_system", self._sysid),
             target_component_id=out.fields.get("target_component", 1),
             fields_json=json.dumps(out.fields),
         )
@@ -663,7 +697,7 @@ class MavsdkDroneLink:
         """MISSION_ACK(OPERATION_CANCELLED): ends the vehicle's half-done transfer."""
         log.info("%s: -> cancel mission transfer (MISSION_ACK OPERATION_CANCELLED)", self.robot_id)
         fields = {
-            "target_system": 1,
+            "target_system": self._sysid,
             "target_component": 1,
             "type": 15,
             "mission_type": mission_type,
@@ -704,7 +738,7 @@ class MavsdkDroneLink:
                     items, mission_type, what, t0
                 )
             else:
-                up = Uploader(items=items, mission_type=mission_type)
+                up = Uploader(items=items, mission_type=mission_type, target=(self._sysid, 1))
                 await self._drive(up)
                 outcome, code, opaque = up.outcome, up.result, up.opaque_id
                 requested = [] if up.last_requested is None else [up.last_requested]
@@ -814,7 +848,7 @@ class MavsdkDroneLink:
                 if got is not None:
                     return got
             else:
-                down = Downloader(mission_type=mission_type)
+                down = Downloader(mission_type=mission_type, target=(self._sysid, 1))
                 await self._drive(down)
                 if down.outcome is TransferOutcome.ACCEPTED:
                     return list(down.items)
@@ -980,34 +1014,135 @@ class MavsdkDroneLink:
         await self._transfer(items, MissionType.FENCE, "geofence")
         await self._verify(items, MissionType.FENCE, "geofence")
 
-    async def replace_in_flight(self, mission: AerialMission, next_index: int) -> UploadReport:
-        """Replace the flying mission and continue at ``next_index``.
+    async def replace_in_flight(self, mission: AerialMission, next_index: int) -> ReplaceReport:
+        """Replace the flying mission and continue at ``next_index`` (see the module doc).
 
-        Uploads (verified, valid), then reads the vehicle's reported current item for
-        the new mission and sets ``next_index`` if it differs. The item at
-        ``next_index`` should start a stop (its ROI) so the camera is on target.
+        ``next_index`` is flagged ``current`` in the upload, so PX4 flies to it the
+        moment it accepts the list. Items of the old mission the vehicle passed while
+        the upload ran are not flown again: when the item the vehicle was flying to at
+        that moment (a sweep viewpoint) is in the new mission further on, the link
+        moves the index there. Then upload verification and the validity check run as
+        for :meth:`upload_mission`.
+
+        Raises
+        ------
+        UploadRejected, LinkTimeout
+            As :meth:`upload_mission`; the old mission stays on a refused upload.
+        LinkError
+            ``next_index`` is outside the mission, or the vehicle never reported the new
+            mission at the index it was sent to.
         """
+        self._need()
         if not 0 <= next_index < len(mission):
             raise LinkError(
                 f"{self.robot_id}: next item {next_index} is outside the new mission "
                 f"(0…{len(mission) - 1})"
             )
-        report = await self.upload_mission(mission)
+        old = self._mission
+        flagged = replace(mission, items=renumbered(mission.items, current=next_index))
         t0 = time.monotonic()
-        deadline = t0 + self.options.valid_timeout_s
-        c = self._watch.current
-        while (c is None or c.mission_id != report.mission_id) and time.monotonic() < deadline:
-            await asyncio.sleep(0.02)
-            c = self._watch.current
-        if c is None or c.mission_id != report.mission_id:
-            raise LinkTimeout(f"{self.robot_id}: no MISSION_CURRENT for the new mission")
-        if c.seq != next_index:
+        t_start = time.monotonic()
+        mission_id, attempts, t_ack = await self._transfer(
+            flagged.items, MissionType.MISSION, "mission"
+        )
+        t1 = time.monotonic()
+        old_track = self._old_track(mission_id)
+        self._mission = flagged
+        passed: set[tuple[str, int, int]] = set()
+        if old is not None and old_track is not None:
+            for it in old.items[: old_track.done + 1]:
+                if (key := viewpoint_key(it)) is not None:
+                    passed.add(key)
+        start = _past(flagged, next_index, passed)
+        log.debug(
+            "%s: old mission progress %s, %d viewpoints passed, continuing at %d",
+            self.robot_id, old_track, len(passed), start,
+        )  # fmt: skip
+        want = flagged.first_flown(start)
+        first = await self._first_report(mission_id, since=t_ack)
+        corrected = start != next_index
+        if corrected:
             log.info(
-                "%s: vehicle kept item %d after the upload; moving it to item %d",
-                self.robot_id, c.seq, next_index,
+                "%s: the vehicle flew %d viewpoint(s) of the new mission while the upload "
+                "ran; continuing at item %d",
+                self.robot_id, len(passed), want,
             )  # fmt: skip
-            await self.set_current(next_index)
-        return report
+            await self.set_current(start)
+        elif first != want:
+            await self.set_current(want)  # an identical mission: PX4 kept its index
+        t2 = time.monotonic()
+        await self._verify(flagged.items, MissionType.MISSION, "mission")
+        t3 = time.monotonic()
+        await self._wait_valid(flagged, mission_id, t_ack, texts_since=t_start)
+        t4 = time.monotonic()
+        log.info(
+            "%s: mission of %d items replaced in flight (%.2f s), continuing at item %d, "
+            "verified (%.2f s), valid (%.2f s)",
+            self.robot_id, len(flagged), t1 - t0, want, t3 - t2, t4 - t3,
+        )  # fmt: skip
+        upload = UploadReport(
+            mission_id=mission_id,
+            items=len(flagged),
+            attempts=attempts,
+            upload_s=t1 - t0,
+            verify_s=t3 - t2,
+            valid_s=t4 - t3,
+        )
+        return ReplaceReport(
+            upload=upload,
+            intended_index=next_index,
+            continued_index=want,
+            first_reported_index=first,
+            corrected=corrected,
+        )
+
+    def _old_track(self, new_id: int) -> _Track | None:
+        """The progress of the mission flown before ``new_id`` (the latest other one)."""
+        for _seq, mid, _t in reversed(self._watch.currents):
+            if mid != new_id:
+                return self._watch.tracks.get(mid)
+        return None
+
+    async def _first_report(self, mission_id: int, *, since: float) -> int:
+        """The first index the vehicle reports for mission ``mission_id``."""
+        deadline = time.monotonic() + self.options.valid_timeout_s
+        while time.monotonic() < deadline:
+            for seq, mid, t in self._watch.currents:
+                if t >= since - 0.5 and mid == mission_id:
+                    return seq
+            await asyncio.sleep(0.005)
+        raise LinkTimeout(
+            f"{self.robot_id}: no MISSION_CURRENT for the new mission (id {mission_id:#x}) "
+            f"within {self.options.valid_timeout_s:g} s of its upload"
+        )
+
+    async def clock_rate(self, *, sample_s: float = 2.0) -> float:
+        """How many times faster than real time the vehicle's clock runs (1 on a real
+        vehicle; a SITL's speed factor): its ``ATTITUDE.time_boot_ms`` over ``sample_s``
+        of wall time."""
+        self._need()
+        samples: list[tuple[float, float]] = []
+
+        async def collect() -> None:
+            async for msg in self._direct.subscribe_message("ATTITUDE"):
+                with contextlib.suppress(ValueError, TypeError):
+                    boot = float(json.loads(msg.fields_json)["time_boot_ms"]) / 1000.0
+                    samples.append((time.monotonic(), boot))
+
+        task = asyncio.create_task(collect())
+        try:
+            await asyncio.sleep(sample_s)
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        if len(samples) < 2 or samples[-1][0] - samples[0][0] < sample_s / 4:
+            raise LinkTimeout(
+                f"{self.robot_id}: too few ATTITUDE messages in {sample_s:g} s to time the "
+                "vehicle's clock"
+            )
+        (w0, b0), (w1, b1) = samples[0], samples[-1]
+        return (b1 - b0) / (w1 - w0)
 
     # ---------------------------------------------------------------------------------
     # telemetry streams
@@ -1121,6 +1256,35 @@ class MavsdkDroneLink:
                 yield await q.get()
         finally:
             self._text_queues.remove(q)
+
+
+def _past(mission: AerialMission, index: int, passed: set[tuple[str, int, int]]) -> int:
+    """The index to send a vehicle to so that it goes on at ``index`` without flying a
+    viewpoint in ``passed`` again: ``index``, or just after the last passed viewpoint
+    of a run of them (the DO items after it still run)."""
+    i = index
+    while True:
+        j = mission.first_flown(i)
+        key = viewpoint_key(mission[j])
+        if key is None or key not in passed or j + 1 >= len(mission):
+            return i
+        i = j + 1
+
+
+def _advance(tracks: dict[int, _Track], c: _MissionCurrent) -> None:
+    """Update the progress of ``c``'s mission from one ``MISSION_CURRENT``."""
+    t = tracks.get(c.mission_id)
+    if t is None:  # a mission's first report: where it starts, nothing passed yet
+        if len(tracks) > 64:
+            tracks.pop(next(iter(tracks)))
+        t = tracks[c.mission_id] = _Track(current=c.seq)
+    elif c.seq != t.current:
+        if c.seq > t.current and not t.jump:
+            t.done = max(t.done, c.seq - 1)  # it moved on by itself
+        t.jump = False
+        t.current = c.seq
+    if c.state == MissionStatus.COMPLETE and c.total != 65535:
+        t.done = max(t.done, c.total - 1)
 
 
 def _first_index(diffs: list[str], items: Sequence[MissionItem]) -> int | None:

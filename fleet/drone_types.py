@@ -33,6 +33,7 @@ __all__ = [
     "MissionProgress",
     "MissionStatus",
     "PositionSample",
+    "ReplaceReport",
     "StatusText",
     "UploadReport",
 ]
@@ -126,9 +127,16 @@ class StatusText:
 class MissionProgress:
     """The vehicle's mission progress, mapped to the plan.
 
-    ``current_seq`` is the item the vehicle flies to (``MISSION_CURRENT.seq``);
-    ``reached_seq`` the last item reported reached, or ``None``; ``task_id`` and
-    ``viewpoint_index`` are what the current item serves in the uploaded mission.
+    ``current_seq`` is the item the vehicle flies to (``MISSION_CURRENT.seq``) in the
+    mission whose checksum is ``mission_id``; ``reached_seq`` the last item of *that*
+    mission the vehicle has passed, or ``None``: the index before the current one when
+    the vehicle moved on by itself (not when it was sent there by
+    ``MISSION_SET_CURRENT`` or an upload's ``current`` flag), every item once the
+    mission is complete. It is derived from ``MISSION_CURRENT``, which names its
+    mission; PX4's ``MISSION_ITEM_REACHED`` does not (it keeps repeating the previous
+    mission's last item after an in-flight replacement, and reports one item per
+    navigator cycle, a DO item run behind a waypoint instead of the waypoint).
+    ``task_id`` and ``viewpoint_index`` are what the current item serves.
     """
 
     current_seq: int
@@ -138,6 +146,29 @@ class MissionProgress:
     reached_seq: int | None
     task_id: str | None
     viewpoint_index: int | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplaceReport:
+    """What an in-flight replacement did.
+
+    ``intended_index`` is the item the upload flagged current; ``continued_index`` the
+    item the vehicle was left flying: the first position item at or after the intended
+    one, or further on when the vehicle flew items of the old mission while the upload
+    ran (the new mission's copies of them are skipped with ``MISSION_SET_CURRENT``,
+    ``corrected``); ``first_reported_index`` what the vehicle reported first for the new
+    mission.
+    """
+
+    upload: UploadReport
+    intended_index: int
+    continued_index: int
+    first_reported_index: int
+    corrected: bool
+
+    @property
+    def mission_id(self) -> int:
+        return self.upload.mission_id
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -216,7 +247,8 @@ class DroneLink(Protocol):
     async def return_to_launch(self) -> None: ...
     async def land(self) -> None: ...
     async def set_current(self, index: int) -> None: ...
-    async def replace_in_flight(self, mission: AerialMission, next_index: int) -> UploadReport: ...
+    async def replace_in_flight(self, mission: AerialMission, next_index: int) -> ReplaceReport: ...
+    async def clock_rate(self, *, sample_s: float = 2.0) -> float: ...
     def positions(self) -> AsyncIterator[PositionSample]: ...
     def attitudes(self) -> AsyncIterator[AttitudeSample]: ...
     def camera_poses(self) -> AsyncIterator[CameraPose]: ...

@@ -8,10 +8,15 @@ progress maps back to the plan. For every stop (one occlusion):
 
 0. one ``NAV_WAYPOINT`` per corner of the stop's detour (``Stop.approach_en``: the
    planner's way around exclusion zones and tall obstacles), at the sweep altitude,
-1. ``DO_SET_ROI_LOCATION`` at the stop's target (the occlusion centre),
-2. one ``NAV_WAYPOINT`` per sweep viewpoint: hold time (param1), acceptance radius
-   (param2), yaw = compass bearing from the viewpoint to the target (param4),
-3. ``DO_SET_ROI_NONE``.
+1. per sweep viewpoint, ``DO_SET_ROI_LOCATION`` at the stop's target (the occlusion
+   centre), then a ``NAV_WAYPOINT``: hold time (param1), acceptance radius (param2),
+   yaw = compass bearing from the viewpoint to the target (param4),
+2. ``DO_SET_ROI_NONE``.
+
+The ROI is repeated before every viewpoint so that every viewpoint is a place to
+resume at: PX4 drops the ROI when a mission is replaced in flight, and a vehicle sent
+to an item with ``MISSION_SET_CURRENT`` runs only the DO items from there on. Sent to
+the ROI before a viewpoint, it points the camera at the right target again.
 
 A ``NAV_TAKEOFF`` comes first when the vehicle starts on the ground, and the mission
 ends as the mission file says (return to launch, loiter, land, or nothing).
@@ -36,7 +41,7 @@ from typing import Any
 
 from coglance.errors import GeofenceViolation, PlanningError
 from fleet.geo import Geofence, LocalFrame, bearing_deg
-from fleet.routes import RobotRoute
+from fleet.routes import RobotRoute, Stop
 
 __all__ = [
     "PX4_MISSION_COMMANDS",
@@ -57,8 +62,9 @@ __all__ = [
     "compare_items",
     "fence_items",
     "renumbered",
+    "stop_viewpoint_keys",
     "validate_mission",
-    "with_lead_in",
+    "viewpoint_key",
 ]
 
 #: Latitude/longitude scale of MISSION_ITEM_INT ``x``/``y``.
@@ -126,7 +132,6 @@ class ItemRole(enum.Enum):
     LAND = "land"
     WAYPOINT = "waypoint"
     FENCE = "fence"
-    LEAD_IN = "lead_in"
     OTHER = "other"
 
 
@@ -450,6 +455,20 @@ class AerialMission:
             if it.command in FLIGHT_COMMANDS or it.command == MavCmd.NAV_RETURN_TO_LAUNCH
         )
 
+    def first_flown(self, index: int) -> int:
+        """The item a vehicle sent to ``index`` reports as current: ``index`` itself for
+        a position item; for a DO item (ROI …), which PX4 runs at once, the first position
+        item after it, or the mission's last item when none follows."""
+        nxt = next((s for s in self.reported_indices if s >= index), None)
+        return len(self.items) - 1 if nxt is None else nxt
+
+    def sweep_index(self, key: tuple[str, int, int]) -> int | None:
+        """The index of the sweep viewpoint ``key`` (see :func:`viewpoint_key`), if any."""
+        for it in self.items:
+            if it.role is ItemRole.SWEEP and viewpoint_key(it) == key:
+                return it.seq
+        return None
+
     def index_of(self, task_id: str, viewpoint_index: int | None = None) -> int:
         """The item index that starts ``task_id`` (its first detour corner, else its ROI),
         or that flies a viewpoint.
@@ -468,32 +487,6 @@ class AerialMission:
         """``(task_id, viewpoint_index)`` of item ``seq``."""
         it = self.items[seq]
         return it.task_id, it.viewpoint_index
-
-
-def with_lead_in(mission: AerialMission, n: int) -> AerialMission:
-    """``mission`` behind ``n`` DO items that make the vehicle go nowhere.
-
-    PX4 accepts an in-flight replacement without a mode change, keeps its current index
-    and flies to the *new* mission's item at that index at once — before any
-    ``MISSION_SET_CURRENT`` can arrive. For a vehicle at old index ``k < n`` the new item
-    ``k`` is then a DO item, which PX4 runs at once (no reached report) and moves on,
-    through the lead-in, to item ``n``: the old item 0. The vehicle never heads for an
-    unplanned item. The lead-in copies the mission's opening ``DO_SET_ROI_LOCATION``
-    (else it is ``DO_SET_ROI_NONE``) and serves no task.
-    """
-    if n < 0:
-        raise PlanningError(f"lead-in length must be >= 0, got {n}")
-    if n == 0 or not mission.items:
-        return mission
-    first = mission.items[0]
-    if first.command == MavCmd.DO_SET_ROI_LOCATION:
-        pad = replace(first, task_id=None, viewpoint_index=None, role=ItemRole.LEAD_IN)
-    else:
-        pad = MissionItem(
-            seq=0, frame=MavFrame.MISSION, command=MavCmd.DO_SET_ROI_NONE, role=ItemRole.LEAD_IN
-        )
-    items = renumbered([pad] * n + list(mission.items), current=n)
-    return replace(mission, items=items)
 
 
 # ---------------------------------------------------------------------------------
@@ -531,6 +524,20 @@ class SweepOptions:
 def _latlon_int(frame: LocalFrame, e_m: float, n_m: float) -> tuple[int, int]:
     lat, lon, _ = frame.to_wgs84(e_m, n_m)
     return round(lat * LATLON_SCALE), round(lon * LATLON_SCALE)
+
+
+def viewpoint_key(item: MissionItem) -> tuple[str, int, int] | None:
+    """``(task_id, x, y)`` of a sweep viewpoint item: the same viewpoint in every
+    revision of a plan (a re-plan may start a sweep at another viewpoint, so the
+    item's ``viewpoint_index`` within its stop is not), ``None`` for other items."""
+    if item.role is not ItemRole.SWEEP or item.task_id is None:
+        return None
+    return (item.task_id, item.x, item.y)
+
+
+def stop_viewpoint_keys(stop: Stop, frame: LocalFrame) -> list[tuple[str, int, int]]:
+    """:func:`viewpoint_key` of each of an aerial stop's viewpoints, in order."""
+    return [(stop.task_id, *_latlon_int(frame, vp.e_m, vp.n_m)) for vp in stop.viewpoints]
 
 
 def build_aerial_mission(
@@ -597,13 +604,13 @@ def build_aerial_mission(
                 )
             )  # fmt: skip
         tx, ty = _latlon_int(frame, stop.target_e_m, stop.target_n_m)
-        items.append(
-            MissionItem(
-                seq=0, frame=rel, command=MavCmd.DO_SET_ROI_LOCATION, x=tx, y=ty,
-                z=opts.roi_alt_m, task_id=stop.task_id, role=ItemRole.ROI,
-            )
-        )  # fmt: skip
         for k, vp in enumerate(stop.viewpoints):
+            items.append(
+                MissionItem(
+                    seq=0, frame=rel, command=MavCmd.DO_SET_ROI_LOCATION, x=tx, y=ty,
+                    z=opts.roi_alt_m, task_id=stop.task_id, role=ItemRole.ROI,
+                )
+            )  # fmt: skip
             x, y = _latlon_int(frame, vp.e_m, vp.n_m)
             if (vp.e_m, vp.n_m) == stop.target_en:
                 yaw: float | None = None  # straight above the target: no bearing

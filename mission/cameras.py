@@ -80,7 +80,10 @@ class OpenCVCamera:
         elif self.hfov_deg is not None:
             k = CameraIntrinsics.from_fov(width_px=w, height_px=h, hfov_deg=self.hfov_deg)
         else:
-            raise MissionFileError("--camera needs --camera-intrinsics or --camera-hfov")
+            raise MissionFileError(
+                f"camera {self.source!r} needs its intrinsics: --camera-intrinsics FILE or "
+                "--camera-hfov DEG"
+            )
         self._n += 1
         return Frame(
             image_bgr=np.ascontiguousarray(img),

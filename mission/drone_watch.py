@@ -76,6 +76,10 @@ class DroneWatch:
         self.flying_mission = False
         self.track: list[tuple[float, float, float]] = []
         self.mission: AerialMission | None = None
+        #: The checksum of :attr:`mission` on the vehicle (``None``: not known).
+        self.mission_id: int | None = None
+        #: The latest progress of each mission the vehicle reported (by checksum).
+        self._by_mission: dict[int, MissionProgress] = {}
         self._reached_done = -1
         self._tasks: list[asyncio.Task[Any]] = []
         #: The first position beyond the fence the telemetry showed, and by how far:
@@ -102,6 +106,7 @@ class DroneWatch:
     async def _progress(self) -> None:
         async for p in self.drone.mission_progress():
             self.progress = p
+            self._by_mission[p.mission_id] = p
 
     async def _modes(self) -> None:
         async for m in self.drone.flight_modes():
@@ -159,15 +164,22 @@ class DroneWatch:
                 f"{self.robot_id} at ({e:.1f} E, {n:.1f} N) was {out_m:.1f} m outside the geofence",
             )
 
-    def flying(self, mission: AerialMission, *, first_index: int) -> None:
-        """A new mission was started (or replaced in flight) at ``first_index``."""
+    def flying(
+        self, mission: AerialMission, *, first_index: int, mission_id: int | None = None
+    ) -> None:
+        """A new mission (checksum ``mission_id``) was started, or replaced in flight, at
+        ``first_index``. Items of the previous one not yet taken with
+        :meth:`newly_reached` are dropped: take them first."""
         self.mission = mission
+        self.mission_id = mission_id
         self._reached_done = first_index - 1
         self.flying_mission = True
 
     def newly_reached(self) -> list[int]:
-        """Reported items of the current mission reached since the last call, in order."""
-        p, m = self.progress, self.mission
+        """Position items of the watched mission passed since the last call, in order
+        (by the vehicle's progress on *that* mission, so also after the vehicle was
+        given a new one)."""
+        m, p = self.mission, self._mine()
         if p is None or m is None or p.reached_seq is None:
             return []
         if p.total is not None and p.total != len(m):
@@ -179,6 +191,12 @@ class DroneWatch:
         self._reached_done = r
         return reported
 
+    def _mine(self) -> MissionProgress | None:
+        """The latest progress of the watched mission."""
+        if self.mission_id is None:
+            return self.progress
+        return self._by_mission.get(self.mission_id)
+
     @property
     def reached_done(self) -> int:
         return self._reached_done
@@ -186,14 +204,14 @@ class DroneWatch:
     def busy(self) -> bool:
         """Whether the drone is flying items of the current mission (not loitering at its
         end, not finished)."""
-        m, p = self.mission, self.progress
+        m, p = self.mission, self._mine()
         if m is None or p is None or p.status not in (MissionStatus.ACTIVE, MissionStatus.PAUSED):
             return False
         return 0 <= p.current_seq < len(m) and m[p.current_seq].role is not ItemRole.LOITER
 
     def current_item(self) -> tuple[str | None, int | None]:
         """``(task_id, viewpoint_index)`` of the item the drone flies to now."""
-        m, p = self.mission, self.progress
+        m, p = self.mission, self._mine()
         if m is None or p is None or not 0 <= p.current_seq < len(m):
             return (None, None)
         it = m[p.current_seq]

@@ -28,6 +28,20 @@ LABEL_COLOURS = {
 }
 
 
+#: What summary.json keeps of each in-flight replacement.
+_REPLACEMENT_FIELDS = (
+    "revision",
+    "intended_index",
+    "reported_index",
+    "continued_index",
+    "corrected",
+    "reflown",
+    "skipped",
+    "continued",
+    "latency_ms",
+)
+
+
 def _pct(values: Sequence[float], q: float) -> float | None:
     if not values:
         return None
@@ -56,6 +70,8 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
         "final_state": s.final_state.value,
         "reason": s.reason,
         "mission_time_s": round(s.mission_time_s, 1),
+        "reflown_viewpoints": s.reflown_viewpoints,
+        "skipped_viewpoints": s.skipped_viewpoints,
         "speedup": runner.clock.speedup,
         "occlusions": {
             "planned": len(locked),
@@ -122,13 +138,7 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
             }
             for r in reqs
         ],
-        "in_flight_replacements": [
-            {
-                k: p[k]
-                for k in ("revision", "intended_index", "reported_index", "continued", "latency_ms")
-            }
-            for p in s.replans
-        ],
+        "in_flight_replacements": [{k: p[k] for k in _REPLACEMENT_FIELDS} for p in s.replans],
         "replan_latency_ms": {
             "median": None if not replan_ms else round(statistics.median(replan_ms), 1),
             "p95": None if not replan_ms else round(_pct(replan_ms, 0.95) or 0.0, 1),
@@ -336,9 +346,15 @@ def write_report(
                 ),
             ],
             [
-                "in-flight mission replacements (continued as intended)",
+                "in-flight mission replacements (continued as intended; moved past what "
+                "was flown during the upload)",
                 f"{len(data['in_flight_replacements'])} "
-                f"({sum(p['continued'] for p in data['in_flight_replacements'])})",
+                f"({sum(p['continued'] for p in data['in_flight_replacements'])}; "
+                f"{sum(p['corrected'] for p in data['in_flight_replacements'])})",
+            ],
+            [
+                "sweep viewpoints flown twice / skipped",
+                f"{data['reflown_viewpoints']} / {data['skipped_viewpoints']}",
             ],
             ["first plan latency (ms)", data["first_plan_latency_ms"]],
             [

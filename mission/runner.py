@@ -17,8 +17,9 @@ It walks the controller's table (:mod:`mission.controller`) through a real missi
   through the pipeline: certified people are reported; abstained sightings become
   active-perception requests for the ground robot; new occlusions are added.
 * **REPLAN** — ``fleet.routing.replan`` while both keep moving; the drone's mission
-  is replaced in flight continuing from the intended item; the ground route gets a
-  new revision.
+  is replaced in flight, made of the viewpoints not flown yet, and the vehicle goes on
+  at the first of them (:meth:`fleet.drone_types.DroneLink.replace_in_flight`); the
+  ground route gets a new revision.
 * **RETURN → COMPLETE** — RTL and landing, the ground robot holds.
 * **ABORT** — drone link lost, fence breach, operator stop (Ctrl-C) or a fatal
   error: RTL (if the drone still answers) and ground hold.
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import logging
 import math
 import time
@@ -42,7 +44,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from coglance.errors import CoGlanceError, LinkError, PlanningError, UploadRejected
-from fleet.drone_types import DroneLink, FlightMode, LandedState, MissionStatus
+from fleet.drone_types import DroneLink, FlightMode, LandedState
+from fleet.geo import LocalFrame
 from fleet.ground import GroundRoute, WaypointKind, ground_route
 from fleet.ground_api import RobotState
 from fleet.ground_link import GroundLink, GroundStatus
@@ -50,11 +53,11 @@ from fleet.mavlink_mission import (
     AerialMission,
     EndAction,
     ItemRole,
-    MissionLimits,
     SweepOptions,
     build_aerial_mission,
+    stop_viewpoint_keys,
     validate_mission,
-    with_lead_in,
+    viewpoint_key,
 )
 from fleet.routes import RobotRoute
 from fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
@@ -130,11 +133,6 @@ class RunParams:
     battery_reserve
         Share of the drone's endurance kept for the return (the planner's budget is
         the rest, less the time already flown).
-    lead_in_margin_items
-        An in-flight replacement puts the new mission behind a lead-in of DO items as long
-        as the vehicle's current index plus this many (items it may still reach while the
-        upload runs): PX4 flies to the new item at its kept index at once
-        (:func:`fleet.mavlink_mission.with_lead_in`).
     """
 
     survey: SurveyParams = field(default_factory=SurveyParams)
@@ -150,7 +148,6 @@ class RunParams:
     request_looks: int = 3
     request_look_interval_mission_s: float = 1.0
     battery_reserve: float = 0.25
-    lead_in_margin_items: int = 25
     seed: int = 0
 
 
@@ -180,6 +177,10 @@ class RunSummary:
     unresolved_tasks: list[str] = field(default_factory=list)
     ground_degraded: bool = False
     mission_time_s: float = 0.0
+    #: Sweep viewpoints the drone flew more than once, and viewpoints of tasks it
+    #: served that it never flew (both 0 when every replacement continued as intended).
+    reflown_viewpoints: int = 0
+    skipped_viewpoints: int = 0
 
 
 def _robot_kind(spec_kind: str) -> RobotKind:
@@ -288,7 +289,13 @@ class MissionRunner:
         self.pending_removed: list[str] = []
         self.request_task = self.know.request_task
         self.last_replan_s = -math.inf
-        self._frames_at: set[tuple[int, int]] = set()  # (mission revision, seq)
+        #: Sweep viewpoints flown (:func:`fleet.mavlink_mission.viewpoint_key`) -> the
+        #: aerial mission (index into ``summary.aerial_missions``) that flew it first;
+        #: and the ones flown again, with the mission that did.
+        self._flown: dict[tuple[str, int, int], int] = {}
+        self._reflown: list[tuple[int, tuple[str, int, int]]] = []
+        #: The aerial route the mission being flown was built from.
+        self._flying_route: RobotRoute | None = None
         self._ground_frames_at: set[tuple[int, int]] = set()  # (route revision, index)
         self._ground_looks: dict[tuple[int, int], tuple[int, float]] = {}  # key -> (n, last t)
         self._survey_frames: list[Frame] = []
@@ -412,6 +419,7 @@ class MissionRunner:
             await self._abort(Trigger.FATAL, reason)
         finally:
             await self.watch.stop()
+        self._replacement_outcomes()
         self.summary.drone_track = self.watch.track
         self.summary.perception_ms = self.know.perception_ms
         self.summary.final_state = self.machine.state
@@ -420,6 +428,23 @@ class MissionRunner:
         self.summary.ground_degraded = self.ground_degraded
         self.events.emit("run_end", state=self.machine.state.value, reason=reason)
         return self.summary
+
+    def _replacement_outcomes(self) -> None:
+        """What each in-flight replacement led to: viewpoints of the new mission flown
+        before it (re-flown), and viewpoints of it never flown although their task was
+        served (skipped); it continued as intended when both are none."""
+        served = self.visited.get(self.uav.robot_id, set())
+        skipped: set[tuple[str, int, int]] = set()
+        for info in self.summary.replans:
+            m = self.summary.aerial_missions[info["mission"]]
+            keys = {k for it in m.items if (k := viewpoint_key(it)) is not None}
+            missed = {k for k in keys if k not in self._flown and k[0] in served}
+            info["reflown"] = sum(1 for mi, _k in self._reflown if mi == info["mission"])
+            info["skipped"] = len(missed)
+            info["continued"] = info["reflown"] == 0 and not missed
+            skipped |= missed
+        self.summary.reflown_viewpoints = len(self._reflown)
+        self.summary.skipped_viewpoints = len(skipped)
 
     # ---------------------------------------------------------------- PREFLIGHT
     async def _preflight(self) -> None:
@@ -434,8 +459,19 @@ class MissionRunner:
         try:
             await self.drone.connect(self.drone_url, timeout_s=15.0)
             await self.drone.wait_healthy(timeout_s=30.0)
+            rate = await self.drone.clock_rate(sample_s=1.0)
         except LinkError as exc:
             raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
+        self.events.emit("vehicle_clock", robot=self.uav.robot_id, rate=round(rate, 3))
+        if not 0.8 <= rate / self.clock.speedup <= 1.25:
+            # The mission clock, the timeouts and any simulated robot would run at
+            # another pace than the vehicle: a SITL at a speed factor, a --speedup typo.
+            raise Abort(
+                Trigger.FATAL,
+                f"the vehicle's clock runs at {rate:.2f}x real time, the mission clock at "
+                f"{self.clock.speedup:g}x; run with --speedup {rate:.3g} (a PX4 SITL at "
+                "PX4_SIM_SPEED_FACTOR K needs --speedup K)",
+            )
         self.watch.start()
         await self.watch.wait(
             lambda: self.watch.pose is not None,
@@ -491,10 +527,13 @@ class MissionRunner:
 
     # ---------------------------------------------------------------- SURVEY
     async def _survey(self) -> None:
+        # the takeoff item where the vehicle stands: PX4 climbs over its position, then
+        # flies to the item's (a leg from anywhere else)
+        stand = self.watch.position_en
         m = survey_mission(
             self.spec.geofence,
             self.spec.frame,
-            start_en=self.uav.start_en,
+            start_en=stand if stand is not None else self.uav.start_en,
             alt_m=self.uav.survey_alt_m,
             params=self.params.survey,
             robot_id=self.uav.robot_id,
@@ -563,7 +602,7 @@ class MissionRunner:
         )
         self.summary.aerial_missions.append(m)
         await self.drone.start_mission(first_index)
-        self.watch.flying(m, first_index=first_index)
+        self.watch.flying(m, first_index=first_index, mission_id=rep.mission_id)
         self.events.emit(
             "command", robot=self.uav.robot_id, command="mission_start", index=first_index
         )
@@ -695,53 +734,73 @@ class MissionRunner:
             acceptance_radius_m=self.uav.acceptance_radius_m, end_action=EndAction.LOITER
         )
 
-    async def _dispatch(
-        self, plan: Plan, *, first: bool, trim: tuple[str, int] | None = None
-    ) -> None:
+    async def _dispatch(self, plan: Plan, *, first: bool) -> None:
         aerial = plan.route(self.uav.robot_id) if not self.drone_home else None
+        if aerial is not None and not first:
+            # What the drone flew while the plan was made counts, and is not flown again.
+            await self._take_reached()
+            aerial = self._unflown(aerial)
         if aerial is not None and aerial.stops:
-            if trim is not None:
-                aerial = _trimmed(aerial, *trim)
-            m = build_aerial_mission(aerial, self.spec.frame, options=self._sweep_options())
-            validate_mission(m, fence=self.spec.geofence, frame=self.spec.frame)
-            flying_mission = (
-                not first
-                and self.watch.progress is not None
-                and self.watch.progress.status in (MissionStatus.ACTIVE, MissionStatus.PAUSED)
-                and self.watch.busy()
-            )
+            m = self._aerial_mission(aerial)
+            flying_mission = not first and self.watch.busy()
             if flying_mission:
-                await self._replace_in_flight(m)
+                await self._replace_in_flight(m, aerial)
+                # A stop the drone entered while the upload ran, flown in another order in
+                # the new mission, is partly flown further on in it: replace again without
+                # what was flown (rare; bounded).
+                for _ in range(2):
+                    rest = self._unflown(aerial)
+                    if not self._flies_again() or not rest.stops:
+                        break
+                    await self._replace_in_flight(self._aerial_mission(rest), rest)
             else:
                 await self._upload_and_start(m, first_index=0, kind="sweeps")
+                self._flying_route = aerial
         if self.ugv is not None and not self.ground_degraded and self.ground is not None:
             groute = plan.route(self.ugv.robot_id)
             if groute.stops:
                 await self._push_ground(groute)
 
-    async def _replace_in_flight(self, m: AerialMission) -> None:
-        before = self.watch.progress.current_seq if self.watch.progress else None
-        # PX4 flies to the new item at its current index the moment the upload lands:
-        # put the mission behind a lead-in of DO items longer than that index can be by
-        # then (it still counts up while the upload runs), so it runs to the intended item.
-        lead = (before or 0) + self.params.lead_in_margin_items
-        max_items = MissionLimits().max_items
-        if lead + len(m) > max_items:
-            # The lead-ins have grown the index too far (one per replacement): stop, and
-            # start the new mission from its first item, which resets the index.
-            self.events.emit(
-                "upload_note",
-                robot=self.uav.robot_id,
-                note=f"lead-in of {lead} + {len(m)} items exceeds the vehicle's "
-                f"{max_items}: hold, upload and start at item 0",
-            )
-            await self._upload_and_start(m, first_index=0, kind="sweeps")
-            return
-        m = with_lead_in(m, lead)
+    def _unflown(self, route: RobotRoute) -> RobotRoute:
+        tid, _vp = self.watch.current_item() if self.watch.busy() else (None, None)
+        return _unflown(
+            route,
+            set(self._flown),
+            self.visited.get(self.uav.robot_id, ()),
+            frame=self.spec.frame,
+            flying=self._flying_route,
+            flying_task=tid,
+        )
+
+    def _aerial_mission(self, route: RobotRoute) -> AerialMission:
+        m = build_aerial_mission(route, self.spec.frame, options=self._sweep_options())
         validate_mission(m, fence=self.spec.geofence, frame=self.spec.frame)
+        return m
+
+    def _flies_again(self) -> bool:
+        """Whether the mission being flown, from its current item on, holds a viewpoint
+        already flown."""
+        m = self.watch.mission
+        if m is None:
+            return False
+        start = max(0, self.watch.reached_done + 1)
+        ahead = {k for it in m.items[start:] if (k := viewpoint_key(it)) is not None}
+        return bool(ahead & set(self._flown))
+
+    async def _take_reached(self) -> bool:
+        """Frames and visits for the items the drone passed since the last look."""
+        changed = False
+        for seq in self.watch.newly_reached():
+            changed |= await self._on_drone_reached(seq)
+        return changed
+
+    async def _replace_in_flight(self, m: AerialMission, route: RobotRoute) -> None:
+        """Replace the flying mission with ``m`` (``route``'s viewpoints not flown yet) and
+        go on at its first item; the link skips what the vehicle flew meanwhile."""
+        before = self.watch.current_item()
         t0 = time.perf_counter()
         try:
-            rep = await self.drone.replace_in_flight(m, lead)
+            rep = await self.drone.replace_in_flight(m, 0)
         except LinkError as exc:
             self.events.emit(
                 "upload",
@@ -751,33 +810,30 @@ class MissionRunner:
                 error=str(exc),
             )
             raise self._link_failure("in-flight mission replacement failed", exc) from exc
-        # the vehicle's own report is the truth: wait for it to show the intended item
-        await self.watch.wait(
-            lambda: (
-                self.watch.progress is not None and self.watch.progress.mission_id == rep.mission_id
-            ),
-            timeout_s=10,
-            what="the vehicle to report the replaced mission",
-            poll_s=self.params.poll_s,
-        )
-        reported = self.watch.progress.current_seq if self.watch.progress else None
-        self.watch.flying(m, first_index=lead)
+        latency_ms = round((time.perf_counter() - t0) * 1e3, 1)
+        # the old mission's items passed while the upload ran, then the new mission
+        await self._take_reached()
+        self.watch.flying(m, first_index=rep.continued_index, mission_id=rep.mission_id)
+        self._flying_route = route
         self.summary.aerial_missions.append(m)
+        it = m[rep.continued_index]
         info = {
             "robot": self.uav.robot_id,
             "kind": "replace_in_flight",
             "ok": True,
             "revision": m.revision,
-            "items": rep.items,
+            "mission": len(self.summary.aerial_missions) - 1,
+            "items": rep.upload.items,
             "mission_id": rep.mission_id,
-            "intended_index": lead,
-            "lead_in": lead,
-            "reported_index": reported,
-            "previous_index": before,
-            "continued": reported in _first_flown(m, lead),
-            "task_id": m[lead].task_id,
-            "viewpoint": m[lead + 1].viewpoint_index if len(m) > lead + 1 else None,
-            "latency_ms": round((time.perf_counter() - t0) * 1e3, 1),
+            "flying_before": list(before),
+            "intended_index": rep.intended_index,
+            "continued_index": rep.continued_index,
+            "reported_index": rep.first_reported_index,
+            "corrected": rep.corrected,
+            "task_id": it.task_id,
+            "viewpoint": it.viewpoint_index,
+            "upload_s": round(rep.upload.upload_s, 3),
+            "latency_ms": latency_ms,
         }
         self.events.emit("upload", **info)
         self.summary.replans.append(info)
@@ -864,9 +920,7 @@ class MissionRunner:
         start_s = self.clock()
         while True:
             self.watch.check()
-            changed = False
-            for seq in self.watch.newly_reached():
-                changed |= await self._on_drone_reached(seq)
+            changed = await self._take_reached()
             # before the ground and re-plan branches, which can `continue` past it
             if not self.drone_home and self._drone_budget_spent():
                 await self._send_drone_home()
@@ -1024,12 +1078,23 @@ class MissionRunner:
             # neither a visit nor a survey frame
             return False
         it = self.watch.mission[seq]
-        if it.role is not ItemRole.SWEEP or it.task_id is None:
+        key = viewpoint_key(it)
+        if key is None or it.task_id is None:
             return False
-        key = (self.watch.mission.revision, seq)
         changed = False
-        if key not in self._frames_at:
-            self._frames_at.add(key)
+        flying = len(self.summary.aerial_missions) - 1
+        if key in self._flown:
+            self._reflown.append((flying, key))  # flown before: no second frame
+            self.events.emit(
+                "viewpoint_again",
+                robot=self.uav.robot_id,
+                task_id=it.task_id,
+                item=seq,
+                mission=flying,
+                first_mission=self._flown[key],
+            )
+        else:
+            self._flown[key] = flying
             frame = await self._aerial_frame(seq)
             res = self.pipeline.process(frame, robot_id=self.uav.robot_id, time_s=self.clock())
             changed |= self._after_frame(res)
@@ -1256,13 +1321,6 @@ class MissionRunner:
             )
         return out
 
-    def _drone_trim(self, drone_cur: str | None) -> tuple[str, int] | None:
-        """``(task, viewpoint)`` the drone is flying now: the new mission continues there."""
-        if drone_cur is None:
-            return None
-        _tid, vp = self.watch.current_item()
-        return (drone_cur, vp if vp is not None else 0)
-
     async def _replan(self) -> None:
         assert self.plan is not None
         self._fire(Trigger.REPLAN_NEEDED)
@@ -1279,8 +1337,6 @@ class MissionRunner:
         self.pending_tasks.clear()
         self.pending_removed.clear()
         progress = self._progress()
-        drone_cur = self._current_task(self.uav.robot_id)
-        trim = self._drone_trim(drone_cur)
         try:
             plan = await asyncio.to_thread(
                 replan, self.plan, progress, new_tasks=new, removed=removed
@@ -1293,7 +1349,7 @@ class MissionRunner:
         latency = time.perf_counter() - t0
         self._record_plan(plan, latency_s=latency)
         self.last_replan_s = self.clock()
-        await self._dispatch(plan, first=False, trim=trim)
+        await self._dispatch(plan, first=False)
         self.events.emit(
             "replan_done",
             revision=plan.revision,
@@ -1311,13 +1367,12 @@ class MissionRunner:
         self._fire(Trigger.GROUND_LOST)
         keep, lost = self._hand_over(RobotKind.AERIAL)
         self._close_unresolved(self.ledger.open_requests(), "unresolved: ground robot lost")
-        trim = self._drone_trim(self._current_task(self.uav.robot_id))
         plan, latency_s = await self._solve_alone(keep, RobotKind.AERIAL, self.uav.robot_id)
         self.visited = {self.uav.robot_id: set(self.visited.get(self.uav.robot_id, set()))}
         self.given_up.update(lost)
         self._record_plan(plan, latency_s=latency_s)
         self.events.emit("degraded", unresolved=lost, drone_takes=[t.task_id for t in keep])
-        await self._dispatch(plan, first=False, trim=trim)
+        await self._dispatch(plan, first=False)
         self._fire(Trigger.REPLANNED)
 
     # ---------------------------------------------------------------- RETURN / ABORT
@@ -1380,13 +1435,6 @@ class MissionRunner:
             self.events.emit("command", command="hold", ok=False, error=str(exc))
 
 
-def _first_flown(m: AerialMission, index: int) -> set[int]:
-    """Indices the vehicle may report right after being set to ``index``: the index
-    itself, or — PX4 runs DO items (ROI) at once — the first flown item after it."""
-    nxt = next((s for s in m.reported_indices if s >= index), index)
-    return {index, nxt}
-
-
 def planned_occlusions(runner: MissionRunner) -> list[PlannedOcclusion]:
     """The run's locked occlusion tracks with the robot kinds that visited them."""
     kind_of = {r.robot_id: r.kind.value for r in runner.spec.robots}
@@ -1395,11 +1443,43 @@ def planned_occlusions(runner: MissionRunner) -> list[PlannedOcclusion]:
     )
 
 
-def _trimmed(route: RobotRoute, task_id: str, first_viewpoint: int) -> RobotRoute:
-    """The route with its first stop (``task_id``, already being flown) cut to the
-    viewpoints not yet reached, and no detour (the drone is already there)."""
-    if not route.stops or route.stops[0].task_id != task_id or first_viewpoint <= 0:
-        return route
-    s = route.stops[0]
-    vps = s.viewpoints[first_viewpoint:] or s.viewpoints[-1:]
-    return replace(route, stops=(replace(s, viewpoints=vps, approach_en=()), *route.stops[1:]))
+def _unflown(
+    route: RobotRoute,
+    flown: set[tuple[str, int, int]],
+    done: Iterable[str],
+    *,
+    frame: LocalFrame,
+    flying: RobotRoute | None,
+    flying_task: str | None,
+) -> RobotRoute:
+    """The route without what the drone has flown (stops of tasks it has served, sweep
+    viewpoints it has flown), going on as the mission being flown does.
+
+    A stop keeps the geometry of the route being flown (``flying``: its viewpoint order
+    and detour) when it is the stop the drone flies now (``flying_task``) or follows
+    the same stop as there: a re-plan may start a sweep at another viewpoint, and the
+    drone, which flies on while the new mission is uploaded, would then have flown part
+    of that stop in the old order and fly it again in the new. A stop partly flown
+    keeps the rest, with no detour before it (the drone is there already).
+    """
+    done = set(done)
+    old = {s.task_id: s for s in flying.stops} if flying is not None else {}
+    seq = [s.task_id for s in flying.stops] if flying is not None else []
+    after = dict(itertools.pairwise(seq))
+    stops = []
+    prev: str | None = None
+    for s in route.stops:
+        if s.task_id in done:
+            continue
+        same_way = s.task_id == flying_task if prev is None else after.get(prev) == s.task_id
+        if same_way and s.task_id in old:
+            s = replace(old[s.task_id], reason=s.reason)
+        keys = stop_viewpoint_keys(s, frame)
+        left = tuple(vp for vp, k in zip(s.viewpoints, keys, strict=True) if k not in flown)
+        prev = s.task_id
+        if not left:
+            continue
+        if len(left) < len(s.viewpoints):
+            s = replace(s, viewpoints=left, approach_en=())
+        stops.append(s)
+    return replace(route, stops=tuple(stops))

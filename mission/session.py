@@ -48,11 +48,15 @@ class RunOptions:
     """What ``coglance run`` was asked for."""
 
     system: System = System.COGLANCE
-    speedup: float = 20.0
+    #: Mission clock and embedded robots × real time; ``None``: 20 on the embedded
+    #: simulated drone, 1 with a real one (whose own clock the run checks against it).
+    speedup: float | None = None
     drone_url: str | None = None
     ground_url: str | None = None
     ground_token: str | None = None
     camera: str | None = None
+    camera_hfov_deg: float | None = None
+    camera_intrinsics: Path | None = None
     run_dir: Path | None = None
     runs_root: Path = Path("runs")
     params: RunParams = field(default_factory=RunParams)
@@ -164,8 +168,9 @@ async def _run(
     sim = None
     use_sim_drone = opts.drone_url is None and spec.aerial and spec.aerial[0].is_simulated
     use_sim_ground = opts.ground_url is None and spec.ground and spec.ground[0].is_simulated
-    speedup = opts.speedup if (use_sim_drone or use_sim_ground) else 1.0
-    if use_sim_drone or use_sim_ground:
+    sim_camera = not use_sim_drone and opts.camera == "sim"
+    speedup = opts.speedup if opts.speedup is not None else (20.0 if use_sim_drone else 1.0)
+    if use_sim_drone or use_sim_ground or sim_camera:
         from mission.sim_wiring import start_embedded
 
         sim = start_embedded(
@@ -174,7 +179,19 @@ async def _run(
     try:
         pipeline = build_pipeline(spec, opts.system, sim=sim, threads=opts.threads)
         drone_url = sim.drone_url if use_sim_drone else (opts.drone_url or spec.aerial[0].link)
-        camera = sim.aerial_camera if use_sim_drone else open_camera(opts.camera, spec)
+        if use_sim_drone:
+            camera = sim.aerial_camera
+        elif sim_camera:
+            from mission.sim_wiring import TelemetryAerialCamera
+
+            camera = TelemetryAerialCamera(sim.cameras)
+        else:
+            camera = open_camera(
+                opts.camera,
+                spec,
+                hfov_deg=opts.camera_hfov_deg,
+                intrinsics_json=opts.camera_intrinsics,
+            )
         clock = MissionClock(speedup)
         events = EventLog(run_dir / "events.jsonl", clock=clock)
         uav = spec.aerial[0]

@@ -16,7 +16,7 @@ import contextlib
 import itertools
 import logging
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,6 +48,7 @@ __all__ = [
     "EmbeddedSim",
     "SimAerialCamera",
     "SimCameras",
+    "TelemetryAerialCamera",
     "TruthDetections",
     "TruthOcclusions",
     "start_embedded",
@@ -175,6 +176,32 @@ class SimAerialCamera:
             time_s=time_s,
             view=View.AERIAL,
             pose=stamped,
+            intrinsics=_intrinsics(cam),
+            frame_id=fid,
+        )
+
+
+class TelemetryAerialCamera:
+    """A camera for a vehicle that is not simulated here (PX4 SITL): renders the
+    mission's world at the pose the telemetry gives, the way a camera without its own
+    capture stamps is used on a real drone (the frame carries that pose)."""
+
+    def __init__(self, cameras: SimCameras) -> None:
+        self.cameras = cameras
+
+    async def capture(self, pose: CameraPose, *, time_s: float) -> Frame:
+        fid, rgb, cam = self.cameras.render_aerial(
+            e_m=pose.east_m,
+            n_m=pose.north_m,
+            alt_m=pose.up_m,
+            yaw_deg=pose.yaw_deg,
+            pitch_deg=pose.pitch_deg,
+        )
+        return Frame(
+            image_bgr=np.ascontiguousarray(rgb[:, :, ::-1]),
+            time_s=time_s,
+            view=View.AERIAL,
+            pose=replace(pose, up_m=max(pose.up_m, 0.3)),
             intrinsics=_intrinsics(cam),
             frame_id=fid,
         )

@@ -306,7 +306,6 @@ class SimulatedPX4:
         self._booted = False
         self._t0_wall = 0.0
         self._reached_repeats = 0
-        self._generation = 0
         self._text_id = 0
         self.received: dict[str, int] = {}
 
@@ -522,6 +521,12 @@ class SimulatedPX4:
                 if self._booted:
                     self.missions.tick(now)
                     self._telemetry(now)
+                busy, self.missions.busy_s = self.missions.busy_s, 0.0
+            # Storing and sending items holds up the vehicle's MAVLink thread; a lockstep
+            # PX4 SITL pays more for it the faster than real time it runs (ProtocolTiming),
+            # measured up to 5x (what SIH sustains here), not extrapolated beyond
+            if busy > 0 and self.config.speedup > 1.0:
+                time.sleep(busy * (min(self.config.speedup, 5.0) - 1.0))
 
     def _simulate(self, dt_sim: float, now: float) -> None:
         nav = self.nav
@@ -576,7 +581,7 @@ class SimulatedPX4:
         state = nav.update_mission_state()
         total = len(nav.mission) if nav.mission else 65535
         mode = 1 if nav.mission_mode_active else 2
-        seq = max(0, nav.current_seq)
+        seq = max(0, nav.published_seq)
         self._send(
             MissionCurrent(seq, total, int(state), mode, mission_id=m.crcs[MISSION],
                            fence_id=m.crcs[FENCE], rally_points_id=m.crcs[RALLY])
@@ -640,10 +645,8 @@ class SimulatedPX4:
             self._send(c.extended_sys_state_encode(0, int(nav.landed_state)))
         elif name == "MISSION_CURRENT":
             self._send_mission_current()
-            if nav.mission_generation != self._generation:
-                # PX4 forgets the last reached item when a new mission comes in.
-                self._generation = nav.mission_generation
-                self._reached_repeats = 10
+            # The last item reached is repeated (up to 10 times) whatever came since, a
+            # new mission in flight or a MISSION_SET_CURRENT included, as PX4 SITL does.
             if nav.seq_reached >= 0 and self._reached_repeats < 10 and nav.mission:
                 self._reached_repeats += 1
                 self._send(c.mission_item_reached_encode(nav.seq_reached))

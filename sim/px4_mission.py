@@ -248,10 +248,21 @@ class MissionHost(Protocol):
 
 @dataclass(frozen=True)
 class ProtocolTiming:
-    """Wall-clock timing of the mission protocol (PX4: ~0.3 s retries, ~5 s timeout)."""
+    """Wall-clock timing of the mission protocol (PX4: ~0.3 s retries, ~5 s timeout).
+
+    ``item_store_s`` is what storing one uploaded item costs the vehicle's MAVLink
+    thread for each unit of simulation speed-up above 1 (PX4 writes each item to its
+    dataman before it reads the next message; a lockstep SITL that shares a small CPU
+    with its own physics does so more slowly the faster it runs): on a 2-core machine
+    PX4 SITL took 0.13-0.19 s for a 400-item upload at speed factor 1 and 0.34-0.58 s
+    at 5, through MAVSDK. ``item_send_s`` is the same for each item sent in a download
+    (0.04-0.05 s for 400 items at 1, 0.11-0.24 s at 5).
+    """
 
     retry_s: float = 0.3
     timeout_s: float = 5.0
+    item_store_s: float = 0.00012
+    item_send_s: float = 0.00002
 
 
 _IDLE, _SENDLIST, _GETLIST = "idle", "sendlist", "getlist"
@@ -281,6 +292,8 @@ class MissionManager:
     _crc: int = 0
     _last_sent: float = 0.0
     _last_recv: float = 0.0
+    #: Wall seconds of work owed for what was handled (the caller's thread sleeps them).
+    busy_s: float = 0.0
 
     # -- helpers ----------------------------------------------------------------------
     def _for_us(self, msg: Any) -> bool:
@@ -433,6 +446,7 @@ class MissionManager:
             return
         self._crc = crc32_items_step(item, self._crc)
         self._buf.append(item)
+        self.busy_s += self.timing.item_store_s
         if item.current:
             self._current_flag = item.seq
         self._seq = item.seq + 1
@@ -519,6 +533,7 @@ class MissionManager:
             return
         if msg.seq < count:
             self._send_item(msg.seq)
+            self.busy_s += self.timing.item_send_s
 
     def _on_request_float(self, msg: Any, now: float) -> None:
         self._on_request(msg, now, is_int=False)

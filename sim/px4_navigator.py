@@ -7,13 +7,22 @@ as PX4 does where a mission planner can tell:
 
 * ``AUTO.TAKEOFF`` climbs to the requested altitude (``MIS_TAKEOFF_ALT`` 2.5 m when
   none is given) and switches to ``AUTO.LOITER`` by itself;
-* ``AUTO.MISSION`` flies the items from the current one: DO items (ROI, speed change)
-  take effect at once and are not reported as reached; a waypoint is reached inside
-  its acceptance radius (param2, else ``NAV_ACC_RAD``) and ``NAV_MC_ALT_RAD``, facing
-  its yaw (the ROI when one is set) within ``MIS_YAW_ERR``, after its hold time
-  (param1). At the end: "Mission finished, loitering" and ``AUTO.LOITER``;
-* in-flight replacement keeps the current index (clamped to the new length) and drops
-  the old ROI; the current flag of an uploaded item is honoured only on the ground;
+* ``AUTO.MISSION`` flies the items from the current one ("Executing Mission" on
+  entry): DO items (ROI, speed change) take effect at once, within the cycle that
+  reached them; a waypoint is reached inside its acceptance radius (param2, else
+  ``NAV_ACC_RAD``) and ``NAV_MC_ALT_RAD``, facing its yaw (the ROI when one is set)
+  within ``MIS_YAW_ERR``, after its hold time (param1). At the end: "Mission finished,
+  loitering" and ``AUTO.LOITER``;
+* **one publication per navigator cycle**, as PX4's ``mission_result``: the vehicle
+  reports the last item reached in the cycle and the current item after it, so DO
+  items run behind a waypoint are reported reached (the last of them) but never
+  current, except a DO item that ends the mission; an index set by
+  ``MISSION_SET_CURRENT`` or an upload is reported by the next cycle, so a DO item
+  set current is never seen either;
+* a new mission list takes the index of the item flagged ``current`` in the upload,
+  or, with none flagged, keeps the old index clamped to the new length (PX4's
+  ``MissionBase::updateMavlinkMission``); an identical list (same checksum) changes
+  nothing (:mod:`sim.px4_mission`); in flight the old ROI is dropped;
 * ``AUTO.RTL`` climbs to ``RTL_RETURN_ALT``, returns, lands and disarms; ``AUTO.LAND``
   lands where it is; landing is detected on the ground and followed by a disarm;
 * a vehicle armed on the ground without taking off disarms after ``COM_DISARM_PRFLT``;
@@ -103,7 +112,10 @@ class Px4Params:
     com_disarm_prflt_s: float = 10.0  # COM_DISARM_PRFLT
     bat_low_thr: float = 0.15  # BAT_LOW_THR
     bat_crit_thr: float = 0.07  # BAT_CRIT_THR
-    feasibility_delay_s: float = 0.1  # navigator check after an upload (observed ~100 ms)
+    #: Vehicle seconds from a new mission to its feasibility verdict: PX4 SITL showed
+    #: the new mission valid 0.24 s (wall) after the ack at 5x (1.2 s of vehicle time),
+    #: 0.78 s at 1x.
+    feasibility_delay_s: float = 1.0
 
 
 _TAKEOFF_STATES = {Px4Mode.AUTO_TAKEOFF}
@@ -151,8 +163,8 @@ class Navigator:
     roi: tuple[float, float, float] | None = None
     fence: Geofence | None = None
     fence_items: list[WireItem] = field(default_factory=list)
-    #: Incremented with every new mission list (the link stops repeating old reports).
-    mission_generation: int = 0
+    #: The current index as last published (what MISSION_CURRENT reports).
+    published_seq: int = 0
     # internal
     _hold: tuple[float, float, float] | None = None
     _reposition: tuple[float, float, float] | None = None
@@ -171,6 +183,8 @@ class Navigator:
     _breached: bool = False
     _bat_warned: int = 0
     _arm_reason: str = ""
+    _reached_in_cycle: int | None = None
+    _publish_due: bool = False
 
     # ---------------------------------------------------------------------------------
     # derived state
@@ -218,10 +232,10 @@ class Navigator:
         if self.armed:
             return mavlink.MAV_RESULT_ACCEPTED
         if not self.home_valid:
-            self.statustext("Arming denied: GPS position not valid", SEV_CRIT)
+            self.statustext("Arming denied: Resolve system health failures first", SEV_CRIT)
             return mavlink.MAV_RESULT_DENIED
         if self.battery.remaining < self.params.bat_crit_thr:
-            self.statustext("Arming denied: battery critically low", SEV_CRIT)
+            self.statustext("Arming denied: Resolve system health failures first", SEV_CRIT)
             return mavlink.MAV_RESULT_DENIED
         self.armed = True
         self._armed_at = self.t
@@ -302,33 +316,34 @@ class Navigator:
     # mission host (called by the mission protocol)
 
     def set_current(self, seq: int) -> None:
+        """Set the current item (reported by the next cycle, after its DO items ran)."""
         if not 0 <= seq < max(1, len(self.mission)):
             return
         self.current_seq = seq
         self.finished = False
         self._item_started = False
         self._item_at_pos_since = None
-        self.on_current(seq)
 
     def list_replaced(self, mission_type: int, items: list[WireItem], current_flag: int) -> None:
         if mission_type == MISSION:
             flying = self.mode is Px4Mode.AUTO_MISSION and not self.landed
             self.mission = list(items)
-            self.mission_generation += 1
             self.finished = False
             self._item_started = False
             self._item_at_pos_since = None
+            if 0 <= current_flag < len(items):
+                self.current_seq = current_flag
+            else:  # none flagged: the old index, clamped to the new list
+                self.current_seq = max(0, min(self.current_seq, len(items) - 1))
             if flying and items:
                 self.roi = None  # PX4 drops the old mission's ROI
-                self.current_seq = min(self.current_seq, len(items) - 1)
             else:
-                self.current_seq = current_flag if 0 <= current_flag < len(items) else 0
                 self.seq_reached = -1
             if not items:
                 self.mission_valid = False
                 if self.mode is Px4Mode.AUTO_MISSION:
                     self._enter(Px4Mode.AUTO_LOITER)
-            self.on_current(self.current_seq)
+            self._publish_due = True  # a new mission result goes out next cycle
         elif mission_type == FENCE:
             self.fence_items = list(items)
             self.fence = self._build_fence(items)
@@ -393,6 +408,7 @@ class Navigator:
             self._rtl_phase = _RTL_CLIMB
             self._rtl_alt = max(self.pm.u, self.params.rtl_return_alt_m)
             if not self.landed:
+                self.statustext("Returning to launch", SEV_INFO)
                 self.statustext(
                     f"RTL: start return at {self.frame.origin_alt_m + self._rtl_alt:.0f} m "
                     f"({self._rtl_alt:.0f} m above destination)",
@@ -403,6 +419,14 @@ class Navigator:
         if mode is Px4Mode.AUTO_MISSION and prev is not Px4Mode.AUTO_MISSION:
             self._item_started = False
             self._item_at_pos_since = None
+            self._publish_due = True
+            self.statustext("Executing Mission", SEV_INFO)
+            if self.landed:
+                seq = self.current_seq
+                it = self.mission[seq] if seq < len(self.mission) else None
+                alt = self._item_pos(it)[2] if it is not None and it.is_global else 0.0
+                alt = max(alt, self.params.mis_takeoff_alt_m)
+                self.statustext(f"Climb to {alt:.1f} meters above home", SEV_INFO)
 
     def _stopping_point(self) -> tuple[float, float, float]:
         pm = self.pm
@@ -417,7 +441,22 @@ class Navigator:
     # simulation step
 
     def step(self, dt: float) -> None:
-        """Advance ``dt`` simulated seconds."""
+        """Advance ``dt`` simulated seconds: one navigator cycle, then its publication."""
+        self._step(dt)
+        self._publish()
+
+    def _publish(self) -> None:
+        """PX4's per-cycle ``mission_result``: the last item reached in the cycle, then
+        the current item when it changed."""
+        reached, self._reached_in_cycle = self._reached_in_cycle, None
+        if reached is not None:
+            self.on_reached(reached)
+        if self.current_seq != self.published_seq or self._publish_due:
+            self._publish_due = False
+            self.published_seq = self.current_seq
+            self.on_current(self.current_seq)
+
+    def _step(self, dt: float) -> None:
         self.t += dt
         self.battery.step(dt, armed=self.armed)
         if self._check_at is not None and self.t >= self._check_at and self.home_valid:
@@ -449,6 +488,8 @@ class Navigator:
             self._took_off = True
             self.statustext("Takeoff detected", SEV_INFO)
         self._advance(dt)
+        if self.mode is Px4Mode.AUTO_MISSION and not self.finished:
+            self._execute_do_items()  # in the cycle that reached the item before them
         self._check_landing()
         self._check_fence()
         self._check_battery()
@@ -505,7 +546,8 @@ class Navigator:
         return e, n, alt
 
     def _execute_do_items(self) -> None:
-        """DO items at the current index take effect at once (no reached report)."""
+        """DO items at the current index take effect at once; the index moves on to
+        the next position item (or the end)."""
         guard = 0
         while self.current_seq < len(self.mission) and guard < 10000:
             guard += 1
@@ -520,9 +562,11 @@ class Navigator:
                 if it.param2 > 0:
                     self._speed = min(it.param2, 20.0)
             elif it.command in (16, 17, 19, 20, 21, 22, 31, 84, 85, 93):
-                return
+                break
+            if self.finished:
+                break
             # any other DO/camera item: nothing to simulate
-            self._go_next(report=False)
+            self._go_next(report=True)  # PX4 counts a DO item reached once it ran
 
     def _mission_setpoint(
         self,
@@ -573,6 +617,7 @@ class Navigator:
                 self._rtl_phase = _RTL_RETURN
             elif self._rtl_phase == _RTL_RETURN and math.hypot(pm.e, pm.n) <= 0.1:
                 self._rtl_phase = _RTL_DESCEND
+                self.statustext("RTL: land at destination", SEV_INFO)
             return
         if self.mode is not Px4Mode.AUTO_MISSION or self.finished:
             return
@@ -613,7 +658,7 @@ class Navigator:
     def _go_next(self, *, report: bool) -> None:
         if report:
             self.seq_reached = self.current_seq
-            self.on_reached(self.current_seq)
+            self._reached_in_cycle = self.current_seq
         self._item_at_pos_since = None
         if self.current_seq + 1 >= len(self.mission):
             self.finished = True
@@ -625,7 +670,6 @@ class Navigator:
                 self._enter(Px4Mode.AUTO_LOITER)
             return
         self.current_seq += 1
-        self.on_current(self.current_seq)
 
     def _check_landing(self) -> None:
         landing = self._landing or (
@@ -687,12 +731,12 @@ class Navigator:
         p = self.params
         if r < p.bat_crit_thr and self._bat_warned < 2:
             self._bat_warned = 2
-            self.statustext("Critical battery level! Returning to launch", SEV_EMERG)
+            self.statustext("Critical battery", SEV_EMERG)
             if not self.landed and self.mode is not Px4Mode.AUTO_LAND:
                 self._enter(Px4Mode.AUTO_RTL)
         elif r < p.bat_low_thr and self._bat_warned < 1:
             self._bat_warned = 1
-            self.statustext("Low battery level! Return advised", SEV_WARN)
+            self.statustext("Low battery", SEV_WARN)
 
     def _run_check(self) -> None:
         verdict = check_mission(

@@ -15,8 +15,10 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--speedup",
         type=float,
-        default=20.0,
-        help="simulation speed-up for the embedded robots (default 20; real robots run at 1)",
+        default=None,
+        help="mission clock and embedded robots this many times faster than real time "
+        "(default 20 on the embedded simulation, 1 with --drone; with a PX4 SITL running "
+        "at PX4_SIM_SPEED_FACTOR K, give K: the run checks the vehicle's clock against it)",
     )
     p.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go")
     p.add_argument(
@@ -58,10 +60,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--ground", metavar="URL", help="base URL of a real ground agent")
     p.add_argument("--ground-token-file", type=Path, help="file holding the ground agent's token")
     p.add_argument(
-        "--camera", help="camera for a real drone: device index/path, stream URL, or image folder"
+        "--camera",
+        help="camera for a real drone: device index/path, stream URL, image folder, or 'sim' "
+        "(the mission's simulated world rendered at the drone's telemetry pose, e.g. for "
+        "PX4 SITL)",
     )
     p.add_argument(
-        "--camera-hfov", type=float, help="horizontal field of view (deg) if no intrinsics file"
+        "--camera-hfov",
+        type=float,
+        help="the camera's horizontal field of view, degrees (without an intrinsics file)",
+    )
+    p.add_argument(
+        "--camera-intrinsics",
+        type=Path,
+        metavar="FILE",
+        help="JSON with the camera's fx_px, fy_px, cx_px, cy_px (a device or stream camera)",
     )
     p.add_argument(
         "--run-dir", type=Path, help="exact run directory (default runs/<time>-<mission>-<system>)"
@@ -97,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
         ground_url=args.ground,
         ground_token=token,
         camera=args.camera,
+        camera_hfov_deg=args.camera_hfov,
+        camera_intrinsics=args.camera_intrinsics,
         run_dir=args.run_dir,
         runs_root=args.runs,
         params=params_from(args),

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import argparse
 
-from mission.commands import sim_dataset, sim_drone, sim_obstacles, sim_preview
+from mission.commands import sim_dataset, sim_drone, sim_fidelity, sim_obstacles, sim_preview
 
 __all__ = ["SIM_COMMANDS", "register"]
 
 #: ``coglance sim`` subcommand modules (added as the simulators land).
-SIM_COMMANDS: tuple = (sim_drone, sim_dataset, sim_preview, sim_obstacles)
+SIM_COMMANDS: tuple = (sim_drone, sim_fidelity, sim_dataset, sim_preview, sim_obstacles)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -1,9 +1,10 @@
-"""The MAVSDK drone link against the simulated PX4 over real UDP on loopback.
+"""The MAVSDK drone link against the simulated PX4 and real PX4 SITL, over real UDP.
 
 The vehicle sends from its own port to a free port where MAVSDK listens
-(``udpin://127.0.0.1:<port>``), as PX4 SITL does to 14540. Tests marked ``sitl`` run
-against a real PX4 SITL when ``COGLANCE_PX4_URL`` is set (e.g.
-``udpin://0.0.0.0:14540``) and are skipped otherwise.
+(``udpin://127.0.0.1:<port>``), as PX4 SITL does to 14540. Tests parametrised with
+``tests.vehicles.VEHICLES`` run against both vehicles (the real one when
+``$COGLANCE_PX4_SIH`` names PX4's ``px4-sih`` script, skipped otherwise) and judge by
+what the link reports; the simulated vehicle's own state is checked where it exists.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import os
 import socket
 import threading
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -40,18 +40,17 @@ from fleet.mavlink_mission import (
     build_aerial_mission,
     compare_items,
     renumbered,
-    with_lead_in,
+    viewpoint_key,
 )
 from fleet.routes import RobotRoute
 from sim.px4 import GeofenceAction, SimulatedPX4, VehicleConfig
 from sim.px4_wire import Px4Mode
 from sim.relay import LinkImpairment, LossyRelay
 from tests.fleet.sweep_routes import FRAME, fence, sweep_route, sweep_stop
+from tests.vehicles import VEHICLES, Vehicle, vehicle
 
 T = TypeVar("T")
 START_EN = (0.0, 0.0)  # home = the site origin in these tests
-SITL_URL = os.environ.get("COGLANCE_PX4_URL")
-sitl = pytest.mark.skipif(not SITL_URL, reason="set COGLANCE_PX4_URL to run against PX4 SITL")
 
 
 def free_udp_port() -> int:
@@ -141,44 +140,66 @@ def test_no_autopilot_is_a_link_timeout_and_bad_urls_a_link_error() -> None:
     run(body())
 
 
-def test_400_items_upload_verified_and_read_back_identical_then_start_at_once() -> None:
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_400_items_upload_verified_and_read_back_identical_then_start_at_once(kind: str) -> None:
     async def body() -> None:
-        # Real time: PX4 checks the mission ~0.1 s after the ack and denies an early start.
-        async with sim_link(speedup=1.0, boot_delay_s=0.2, gps_fix_delay_s=0.3) as (v, link):
+        # 1x: PX4 checks the mission a moment after the ack and denies an early start
+        async with vehicle(kind, speed=1.0, boot_delay_s=0.2, gps_fix_delay_s=0.3) as veh:
+            link = veh.link
             m = waypoints(400)
             report = await link.upload_mission(m)
-            assert report.items == 400 and report.attempts == 1
-            assert report.mission_id == v.missions.crcs[0] != 0
+            assert report.items == 400 and report.attempts == 1 and report.mission_id != 0
+            if veh.sim is not None:
+                assert report.mission_id == veh.sim.missions.crcs[0]
             back = await link.download_mission()
             assert compare_items(m.items, back) == []
             # upload_mission returned only once MISSION_CURRENT showed it valid: a start
             # now is accepted (PX4 denies one sent straight after the ack).
             await link.start_mission()
-            await until(lambda: v.state().mode is Px4Mode.AUTO_MISSION, 3.0, "mission mode")
-            assert v.state().armed
+            async for mode in link.flight_modes():
+                if mode is FlightMode.MISSION:
+                    break
+            async for armed in link.armed():
+                if armed:
+                    break
 
-    run(body())
+    run(body(), timeout_s=120.0)
 
 
-def test_a_two_occlusion_sweep_flies_to_completion_with_every_item_reached_in_order(
-    caplog: pytest.LogCaptureFixture,
+async def _follow(link: MavsdkDroneLink, into: list[Any]) -> None:
+    async for p in link.mission_progress():
+        into.append(p)
+
+
+def _passed(progress: list[Any], mission_id: int, m: AerialMission, *, since: int = 0) -> list[int]:
+    """Position items from ``since`` on of mission ``mission_id`` the progress shows
+    passed, in order (as ``DroneWatch.newly_reached`` takes them)."""
+    out: list[int] = []
+    for p in progress:
+        if p.mission_id != mission_id or p.reached_seq is None:
+            continue
+        for seq in m.reported_indices:
+            if since <= seq <= p.reached_seq and seq not in out:
+                out.append(seq)
+    return out
+
+
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_a_two_occlusion_sweep_flies_to_completion_with_every_item_passed_in_order(
+    kind: str, caplog: pytest.LogCaptureFixture
 ) -> None:
     caplog.set_level(logging.INFO, logger="fleet.drone")
 
     async def body() -> None:
-        async with sim_link(speedup=30.0) as (v, link):
+        async with vehicle(kind) as veh:
+            link = veh.link
             await link.upload_geofence(fence(), FRAME)
             m = sweep_mission()
-            await link.upload_mission(m)
+            report = await link.upload_mission(m)
             progress: list[Any] = []
-
-            async def follow() -> None:
-                async for p in link.mission_progress():
-                    progress.append(p)
-
-            task = asyncio.create_task(follow())
+            task = asyncio.create_task(_follow(link, progress))
             pos = await anext(aiter(link.positions()))
-            assert math.hypot(pos.e_m, pos.n_m) < 0.5 and pos.alt_rel_m < 0.5
+            assert math.hypot(pos.e_m, pos.n_m) < 1.5 and pos.alt_rel_m < 0.5
             await link.start_mission()  # disarmed: MISSION_START arms and takes off
             states = link.landed_states()
             async for s in states:
@@ -192,101 +213,109 @@ def test_a_two_occlusion_sweep_flies_to_completion_with_every_item_reached_in_or
             async for s in states:
                 if s is LandedState.ON_GROUND:
                     break
-            await until(lambda: not v.state().armed, 10.0, "disarm after landing")
+            async for armed in link.armed():
+                if not armed:
+                    break
             task.cancel()
-            assert link.reached_items() == list(m.reported_indices)
+            assert _passed(progress, report.mission_id, m) == list(m.reported_indices)
             sweeps = [p for p in progress if p.task_id == "occ-2" and p.viewpoint_index == 3]
             assert sweeps and sweeps[0].current_seq == m.index_of("occ-2", 3)
-            assert progress[-1].status is MissionStatus.COMPLETE
-            assert math.hypot(v.pose().e_m, v.pose().n_m) < 0.5
+            assert [p.status for p in progress][-1] is MissionStatus.COMPLETE
+            here = await anext(aiter(link.positions()))
+            assert math.hypot(here.e_m, here.n_m) < 2.0  # back home
 
-    run(body(), timeout_s=90.0)
+    run(body(), timeout_s=300.0)
     sent = [r.getMessage() for r in caplog.records if "->" in r.getMessage()]
     assert any("upload geofence" in s for s in sent) and any("upload mission" in s for s in sent)
     assert any("MAV_CMD_MISSION_START" in s for s in sent)
 
 
-async def fly_to_the_fourth_viewpoint(v: SimulatedPX4, link: MavsdkDroneLink) -> int:
-    """Start the two-occlusion sweep and wait for occ-1's fourth viewpoint; its index."""
-    first = sweep_mission()
-    await link.upload_mission(first)
-    await link.start_mission()
-    k = first.index_of("occ-1", 4)
-    await until(lambda: v.state().current_seq >= k, 30.0, "the fourth viewpoint")
-    return k
+async def fly_to(veh: Vehicle, m: AerialMission, index: int) -> int:
+    """Upload ``m``, start it and wait until the vehicle flies to item ``index``; the
+    mission's checksum."""
+    report = await veh.link.upload_mission(m)
+    await veh.link.start_mission()
+    async for p in veh.link.mission_progress():
+        if p.mission_id == report.mission_id and p.current_seq >= index:
+            return report.mission_id
+    raise AssertionError("progress ended")  # pragma: no cover
 
 
-def test_replacing_the_mission_mid_flight_continues_from_the_intended_item() -> None:
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_replacing_the_mission_mid_flight_continues_at_the_intended_item(kind: str) -> None:
     async def body() -> None:
-        async with sim_link(speedup=20.0) as (v, link):
-            await fly_to_the_fourth_viewpoint(v, link)
-            # Re-plan: the rest of occ-1, then a new occlusion instead of occ-2.
+        async with vehicle(kind) as veh:
+            link = veh.link
+            first = sweep_mission()
+            await fly_to(veh, first, first.index_of("occ-1", 4))
+            # Re-plan: occ-3 first, then the rest of occ-1 (the vehicle leaves occ-1).
             old = sweep_route().stops[0]
             rest = replace(old, viewpoints=old.viewpoints[6:])
             new = build_aerial_mission(
-                sweep_route(rest, sweep_stop("occ-3", 20.0, -15.0), revision=2), FRAME
+                sweep_route(sweep_stop("occ-3", 20.0, -15.0), rest, revision=2), FRAME
             )
-            nxt = new.index_of("occ-3")  # skip the rest of occ-1: go to occ-3's ROI
-            reached_before = len(link.reached_items())
-            report = await link.replace_in_flight(new, next_index=nxt)
-            assert report.mission_id == v.missions.crcs[0]
-            assert v.state().current_seq >= nxt and v.state().mode is Px4Mode.AUTO_MISSION
-            await until(lambda: v.state().current_seq >= new.index_of("occ-3", 2), 30.0)
-            # MISSION_ITEM_REACHED comes over UDP after the vehicle's own state moves on
-            await until(lambda: len(link.reached_items()) > reached_before, 10.0, "the reports")
-            after = link.reached_items()[reached_before:]
-            assert after and min(after) >= nxt + 1  # flew the new items from nxt on
-            assert v.state().roi is not None  # occ-3's ROI item ran
-            roi = v.state().roi
-            e, n = FRAME.to_en(*FRAME.to_wgs84(20.0, -15.0)[:2])
-            assert math.hypot(roi[0] - e, roi[1] - n) < 0.1
+            progress: list[Any] = []
+            task = asyncio.create_task(_follow(link, progress))
+            report = await link.replace_in_flight(new, next_index=0)
+            # item 0 is occ-3's ROI: PX4 runs it at once and flies to occ-3's first viewpoint
+            assert report.intended_index == 0
+            assert report.continued_index == new.index_of("occ-3", 0) == new.first_flown(0)
+            assert report.first_reported_index == report.continued_index
+            assert not report.corrected
+            goal = new.index_of("occ-3", 2)
+            while not any(p.mission_id == report.mission_id and p.current_seq > goal
+                          for p in progress):  # fmt: skip
+                await asyncio.sleep(0.05)
+            task.cancel()
+            # in the new mission: occ-3's viewpoints from the first one, nothing else
+            passed = _passed(progress, report.mission_id, new)
+            assert passed[:3] == [new.index_of("occ-3", k) for k in range(3)]
+            if veh.sim is not None:  # occ-3's ROI ran (the old one was dropped)
+                roi = veh.sim.state().roi
+                assert roi is not None and math.hypot(roi[0] - 20.0, roi[1] + 15.0) < 0.1
 
-    run(body(), timeout_s=90.0)
-
-
-def _nav_at(e_m: float, n_m: float) -> MissionItem:
-    lat, lon = FRAME.to_wgs84(e_m, n_m)[:2]
-    return MissionItem(
-        seq=0, frame=6, command=16, param2=1.0, x=round(lat * 1e7), y=round(lon * 1e7), z=10.0
-    )
+    run(body(), timeout_s=300.0)
 
 
-def test_a_lead_in_keeps_the_vehicle_from_heading_for_the_new_item_at_its_kept_index() -> None:
-    """PX4 flies to the new mission's item at its current index the moment an in-flight
-    upload lands; behind a lead-in of DO items it runs on to the intended item instead."""
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_a_replacement_skips_what_the_vehicle_flew_while_the_upload_ran(kind: str) -> None:
+    """The new mission starts with the viewpoint being flown to; a 1000-item upload takes
+    seconds of the vehicle's time, during which it flies on through the old mission;
+    the link moves it past the new mission's copies of what it flew, so nothing is
+    flown twice."""
 
     async def body() -> None:
-        async with sim_link(speedup=20.0) as (v, link):
-            k = await fly_to_the_fourth_viewpoint(v, link)
-            here = (v.pose().e_m, v.pose().n_m)
-            a = (here[0], here[1] + 8.0)  # where the new mission should go first
-            b = (here[0], here[1] - 40.0)  # an item further on, at the kept index
-            new = AerialMission(items=renumbered([_nav_at(*a)] + [_nav_at(*b)] * (k + 20)))
-            assert new[v.state().current_seq].command == MavCmd.NAV_WAYPOINT  # the hazard
-            lead = v.state().current_seq + 10
-            padded = with_lead_in(new, lead)
-            assert len(padded) == len(new) + lead
-            assert all(padded[i].command == MavCmd.DO_SET_ROI_NONE for i in range(lead))
-            assert padded[lead] == replace(new[0], seq=lead, current=True)
-            # from the moment the vehicle holds the new mission until it is at a (where
-            # b is its next item), the distance to b
-            to_b: list[float] = []
+        async with vehicle(kind, speed=10.0 if kind == "sim" else None) as veh:
+            link = veh.link
+            first = sweep_mission()
+            old_id = await fly_to(veh, first, first.index_of("occ-1", 1))
+            stop = sweep_route().stops[0]
+            rest = replace(stop, viewpoints=stop.viewpoints[1:])
+            filler = [sweep_stop(f"far-{i}", 20.0, 25.0 - 0.5 * i) for i in range(100)]
+            new = build_aerial_mission(sweep_route(rest, *filler, revision=2), FRAME)
+            assert len(new) > 1000
+            progress: list[Any] = []
+            task = asyncio.create_task(_follow(link, progress))
+            report = await link.replace_in_flight(new, next_index=0)
+            # the old mission's viewpoints passed before the switch
+            flown = {viewpoint_key(first[s]) for s in _passed(progress, old_id, first)}
+            flown.discard(None)
+            assert report.corrected and flown, "the vehicle passed no viewpoint in the upload"
+            # it goes on at the first viewpoint of the sweep it had not flown
+            order = [viewpoint_key(first[first.index_of("occ-1", v)]) for v in range(8)]
+            expected = next(k for k in order if k not in flown)
+            assert viewpoint_key(new[report.continued_index]) == expected
+            # and flies on from there: no viewpoint it flew is passed again
+            nxt = new.index_of("occ-1", new[report.continued_index].viewpoint_index + 1)
+            while not any(p.mission_id == report.mission_id and p.current_seq > nxt
+                          for p in progress):  # fmt: skip
+                await asyncio.sleep(0.05)
+            task.cancel()
+            passed = _passed(progress, report.mission_id, new, since=report.continued_index)
+            again = {viewpoint_key(new[s]) for s in passed}
+            assert not again & flown
 
-            async def watch() -> None:
-                while len(v.stored_items(0)) != len(padded):
-                    await asyncio.sleep(0.002)
-                while math.dist((v.pose().e_m, v.pose().n_m), a) > 1.5:
-                    to_b.append(math.dist((v.pose().e_m, v.pose().n_m), b))
-                    await asyncio.sleep(0.005)
-
-            w = asyncio.create_task(watch())
-            await link.replace_in_flight(padded, next_index=lead)
-            await asyncio.wait_for(w, 20.0)
-            assert v.state().current_seq >= lead
-            # it never turned towards b (braking out of the old mission's last leg aside)
-            assert to_b and min(to_b) >= to_b[0] - 3.0
-
-    run(body(), timeout_s=90.0)
+    run(body(), timeout_s=300.0)
 
 
 def test_geofence_breach_is_handled_by_the_vehicle_and_reported(
@@ -333,21 +362,32 @@ def _shifted(frame: Any, de_m: float) -> Any:
     return replace(frame, origin_lat_deg=float(lat), origin_lon_deg=float(lon))
 
 
-def test_hold_resume_return_and_land_commands_reach_the_vehicle() -> None:
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_hold_resume_return_and_land_commands_reach_the_vehicle(kind: str) -> None:
     async def body() -> None:
-        async with sim_link(speedup=30.0) as (v, link):
-            await link.upload_mission(sweep_mission())
-            await link.start_mission()
-            await until(lambda: v.state().current_seq >= 3, 20.0, "the sweep")
+        async with vehicle(kind) as veh:
+            link = veh.link
+            modes = link.flight_modes()
+
+            async def mode_is(want: FlightMode) -> None:
+                async for mode in modes:
+                    if mode is want:
+                        return
+
+            m = sweep_mission()
+            mid = await fly_to(veh, m, 3)
             await link.hold()
-            assert v.state().mode is Px4Mode.AUTO_LOITER
-            held = v.state().current_seq
+            await asyncio.wait_for(mode_is(FlightMode.HOLD), 10.0)
+            held = (await anext(aiter(link.mission_progress()))).current_seq
             await link.resume()
-            assert v.state().mode is Px4Mode.AUTO_MISSION and v.state().current_seq >= held
+            await asyncio.wait_for(mode_is(FlightMode.MISSION), 10.0)
+            async for p in link.mission_progress():
+                assert p.mission_id == mid and p.current_seq >= held  # went on, not back
+                break
             await link.return_to_launch()
-            assert v.state().mode is Px4Mode.AUTO_RTL
+            await asyncio.wait_for(mode_is(FlightMode.RETURN_TO_LAUNCH), 10.0)
             await link.land()
-            assert v.state().mode is Px4Mode.AUTO_LAND
+            await asyncio.wait_for(mode_is(FlightMode.LAND), 10.0)
             async for s in link.landed_states():
                 if s is LandedState.ON_GROUND:
                     break
@@ -355,9 +395,10 @@ def test_hold_resume_return_and_land_commands_reach_the_vehicle() -> None:
                 if not armed:
                     break
 
-    run(body())
+    run(body(), timeout_s=180.0)
 
 
+@pytest.mark.parametrize("kind", VEHICLES)
 @pytest.mark.parametrize(
     ("bad", "result"),
     [
@@ -366,11 +407,16 @@ def test_hold_resume_return_and_land_commands_reach_the_vehicle() -> None:
         (dict(frame=int(MavFrame.GLOBAL_TERRAIN_ALT_INT)), "MAV_MISSION_UNSUPPORTED_FRAME"),
     ],
 )  # fmt: skip
-def test_an_unsupported_item_is_refused_by_the_vehicle_and_named(bad: dict, result: str) -> None:  # type: ignore[type-arg]
+def test_an_unsupported_item_is_refused_by_the_vehicle_and_named(
+    kind: str,
+    bad: dict,
+    result: str,  # type: ignore[type-arg]
+) -> None:
     async def body() -> None:
-        async with sim_link() as (v, link):
+        async with vehicle(kind) as veh:
+            link = veh.link
             await link.upload_mission(sweep_mission())
-            before = v.stored_items()
+            before = await link.download_mission()
             m = sweep_mission()
             items = list(m.items)
             items[5] = replace(items[5], **bad)
@@ -379,14 +425,16 @@ def test_an_unsupported_item_is_refused_by_the_vehicle_and_named(bad: dict, resu
             e = err.value
             assert e.item_index == 5 and e.result == result
             assert "item 5" in str(e) and "occ-1" in str(e) and result in str(e)
-            assert v.stored_items() == before  # the old mission stays
+            assert compare_items(before, await link.download_mission()) == []  # the old stays
 
-    run(body())
+    run(body(), timeout_s=120.0)
 
 
-def test_a_mission_the_vehicle_rejects_after_accepting_it_names_the_waypoint() -> None:
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_a_mission_the_vehicle_rejects_after_accepting_it_names_the_waypoint(kind: str) -> None:
     async def body() -> None:
-        async with sim_link() as (_v, link):
+        async with vehicle(kind) as veh:
+            link = veh.link
             await link.upload_geofence(fence(), FRAME)
             outside = sweep_route(sweep_stop("occ-1", -10.0, 0.0), sweep_stop("far", 58.0, 0.0))
             m = sweep_mission(outside)  # not validated here on purpose: the vehicle checks
@@ -401,7 +449,7 @@ def test_a_mission_the_vehicle_rejects_after_accepting_it_names_the_waypoint() -
             with pytest.raises(LinkError, match="outside the mission"):
                 await link.set_current(999)
 
-    run(body())
+    run(body(), timeout_s=120.0)
 
 
 @pytest.mark.slow
@@ -448,51 +496,3 @@ def test_threads_end_with_the_link_and_the_vehicle() -> None:
     run(body())
     left = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()]
     assert not [t for t in left if t.name in ("sim-px4", "lossy-relay")]
-
-
-# ---------------------------------------------------------------------------------
-# the same link against a real PX4 SITL
-
-
-@sitl
-def test_sitl_400_item_round_trip_and_refusal() -> None:
-    async def body() -> None:
-        link = MavsdkDroneLink("sitl", frame=FRAME)
-        try:
-            await link.connect(str(SITL_URL), timeout_s=20.0)
-            await link.wait_healthy(timeout_s=60.0)
-            m = waypoints(400)
-            await link.upload_mission(m)
-            assert compare_items(m.items, await link.download_mission()) == []
-            items = list(sweep_mission().items)
-            items[3] = replace(items[3], command=int(MavCmd.CONDITION_YAW), frame=2)
-            with pytest.raises(UploadRejected) as err:
-                await link.upload_mission(AerialMission(items=tuple(items)))
-            assert err.value.item_index == 3
-        finally:
-            await link.close()
-
-    run(body(), timeout_s=120.0)
-
-
-@sitl
-def test_sitl_sweep_mission_flies_and_returns() -> None:
-    async def body() -> None:
-        link = MavsdkDroneLink("sitl", frame=FRAME)
-        try:
-            await link.connect(str(SITL_URL), timeout_s=20.0)
-            await link.wait_healthy(timeout_s=60.0)
-            m = sweep_mission(sweep_route(sweep_stop("occ-1", 10.0, 10.0, hold_s=0.0)))
-            await link.upload_mission(m)
-            await link.start_mission()
-            async for s in link.landed_states():
-                if s is LandedState.IN_AIR:
-                    break
-            async for s in link.landed_states():
-                if s is LandedState.ON_GROUND:
-                    break
-            assert link.reached_items()[-1] == m.reported_indices[-1]
-        finally:
-            await link.close()
-
-    run(body(), timeout_s=600.0)

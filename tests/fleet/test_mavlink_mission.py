@@ -29,7 +29,7 @@ from fleet.mavlink_mission import (
     fence_items,
     renumbered,
     validate_mission,
-    with_lead_in,
+    viewpoint_key,
 )
 from tests.fleet.sweep_routes import FRAME, fence, sweep_route, sweep_stop
 
@@ -37,7 +37,8 @@ from tests.fleet.sweep_routes import FRAME, fence, sweep_route, sweep_stop
 def test_a_two_occlusion_route_becomes_takeoff_roi_sweeps_roi_none_rtl() -> None:
     m = build_aerial_mission(sweep_route(), FRAME, takeoff_from_en=(0.0, 0.0))
     cmds = [it.command for it in m.items]
-    sweep = [MavCmd.DO_SET_ROI_LOCATION, *[MavCmd.NAV_WAYPOINT] * 8, MavCmd.DO_SET_ROI_NONE]
+    # the ROI before every viewpoint: each is a place to resume at with the camera on target
+    sweep = [*[MavCmd.DO_SET_ROI_LOCATION, MavCmd.NAV_WAYPOINT] * 8, MavCmd.DO_SET_ROI_NONE]
     assert cmds == [MavCmd.NAV_TAKEOFF, *sweep, *sweep, MavCmd.NAV_RETURN_TO_LAUNCH]
     assert MavCmd.CONDITION_YAW not in cmds
     assert [it.seq for it in m.items] == list(range(len(m)))
@@ -46,7 +47,7 @@ def test_a_two_occlusion_route_becomes_takeoff_roi_sweeps_roi_none_rtl() -> None
     for it in m.items:
         if it.command in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_TAKEOFF, MavCmd.DO_SET_ROI_LOCATION):
             assert it.frame == MavFrame.GLOBAL_RELATIVE_ALT_INT and isinstance(it.x, int)
-    assert m.items[10].frame == MavFrame.MISSION  # ROI_NONE and RTL carry no position
+    assert m.items[17].frame == MavFrame.MISSION  # ROI_NONE and RTL carry no position
 
 
 def test_sweep_waypoints_face_the_occlusion_and_remember_their_viewpoint() -> None:
@@ -225,7 +226,7 @@ def test_compare_accepts_what_px4_returns_and_names_real_differences() -> None:
     diffs = compare_items(sent, moved)
     assert len(diffs) == 1 and diffs[0].startswith("item 5") and "x " in diffs[0]
     hold = list(back)
-    hold[3] = replace(hold[3], param1=0.0)  # PX4 stores the hold time: 0 is a difference
+    hold[4] = replace(hold[4], param1=0.0)  # PX4 stores the hold time: 0 is a difference
     assert "param1" in compare_items(sent, hold)[0]
     assert "items sent" in compare_items(sent, back[:-1])[0]
 
@@ -250,27 +251,25 @@ def test_compare_is_exact_on_positions_and_tolerant_only_where_px4_is(
     assert compare_items([it], [replace(it, z=alt + 0.5)]) != []
 
 
-def test_a_lead_in_is_do_items_serving_no_task_before_the_unchanged_mission() -> None:
-    m = build_aerial_mission(sweep_route(), FRAME)  # starts with occ-1's ROI
-    p = with_lead_in(m, 5)
-    assert len(p) == len(m) + 5 and [it.seq for it in p.items] == list(range(len(p)))
-    assert [it.current for it in p.items].index(True) == 5
-    lead = p.items[:5]
-    assert all(it.command == MavCmd.DO_SET_ROI_LOCATION for it in lead)
-    assert all((it.x, it.y) == (m[0].x, m[0].y) and it.task_id is None for it in lead)
-    assert all(it.role is ItemRole.LEAD_IN for it in lead)
-    # the mission behind it is the same, five items on
-    assert [replace(it, seq=0, current=False) for it in p.items[5:]] == [
-        replace(it, seq=0, current=False) for it in m.items
-    ]
-    assert p.index_of("occ-2", 3) == m.index_of("occ-2", 3) + 5
-    assert p.reported_indices == tuple(s + 5 for s in m.reported_indices)
-    validate_mission(p, fence=fence(), frame=FRAME)
-    # a mission opening with a waypoint gets ROI_NONE items (mission frame, as PX4 wants)
-    w = build_aerial_mission(sweep_route(), FRAME, takeoff_from_en=(0.0, 0.0))
-    assert {(it.command, it.frame) for it in with_lead_in(w, 3).items[:3]} == {
-        (MavCmd.DO_SET_ROI_NONE, MavFrame.MISSION)
-    }
-    assert with_lead_in(m, 0) is m
-    with pytest.raises(PlanningError, match="lead-in length"):
-        with_lead_in(m, -1)
+def test_a_vehicle_sent_to_a_do_item_reports_the_position_item_after_it() -> None:
+    m = build_aerial_mission(sweep_route(), FRAME, options=SweepOptions(end_action=EndAction.NONE))
+    roi = m.index_of("occ-2")  # occ-2's first ROI
+    assert m[roi].command == MavCmd.DO_SET_ROI_LOCATION
+    assert m.first_flown(roi) == roi + 1 == m.index_of("occ-2", 0)
+    assert m.first_flown(m.index_of("occ-2", 3)) == m.index_of("occ-2", 3)
+    # the mission's last item, a DO item with nothing after it, is reported itself
+    assert m[len(m) - 1].command == MavCmd.DO_SET_ROI_NONE
+    assert m.first_flown(len(m) - 1) == len(m) - 1
+
+
+def test_a_viewpoint_has_the_same_key_in_every_revision_whatever_its_order() -> None:
+    route = sweep_route()
+    m = build_aerial_mission(route, FRAME)
+    stop = route.stops[0]
+    turned = replace(stop, viewpoints=stop.viewpoints[3:] + stop.viewpoints[:3])
+    m2 = build_aerial_mission(replace(route, stops=(turned, route.stops[1])), FRAME)
+    k = viewpoint_key(m[m.index_of("occ-1", 3)])
+    assert k is not None and k[0] == "occ-1"
+    assert m2.sweep_index(k) == m2.index_of("occ-1", 0)  # first in the turned sweep
+    assert viewpoint_key(m[m.index_of("occ-1")]) is None  # the ROI is no viewpoint
+    assert m2.sweep_index(("occ-9", 0, 0)) is None

@@ -38,7 +38,7 @@ def test_export_is_a_whole_qgroundcontrol_plan(tmp_path: Path) -> None:
     assert wp["frame"] == MavFrame.GLOBAL_RELATIVE_ALT  # files use the non-INT frame
     assert wp["AltitudeMode"] == 1 and wp["Altitude"] == 10.0
     assert -90 <= wp["params"][4] <= 90 and wp["params"][4] == pytest.approx(47.3977, abs=1e-3)
-    assert [i["doJumpId"] for i in doc["mission"]["items"]] == list(range(1, 23))
+    assert [i["doJumpId"] for i in doc["mission"]["items"]] == list(range(1, 37))
     # The fence reads back with the project's own .plan reader.
     back = geofence_from_plan(doc, FRAME, path=path)
     assert back.area_m2 == pytest.approx(fence().area_m2, rel=1e-6)

@@ -196,12 +196,19 @@ def test_a_spent_drone_goes_home_and_the_ground_robot_carries_on(tmp_path) -> No
     assert "time limit" not in res.data["reason"]
 
 
-def test_an_in_flight_replan_continued_from_the_intended_item(demo) -> None:
+def test_every_in_flight_replacement_continued_with_nothing_flown_twice_or_skipped(demo) -> None:
     res, events = demo
     repl = [e for e in events if e["type"] == "upload" and e.get("kind") == "replace_in_flight"]
-    assert repl and any(e["ok"] and e["continued"] for e in repl)
-    # the vehicle then reached the items of the replaced mission in order
-    assert res.summary.replans
+    assert repl and all(e["ok"] for e in repl)
+    outcomes = res.data["in_flight_replacements"]
+    assert len(outcomes) == len(repl)
+    assert all(p["continued"] for p in outcomes), outcomes
+    assert res.data["reflown_viewpoints"] == 0 and res.data["skipped_viewpoints"] == 0
+    # each went on where it was sent: the flagged item's first position item, or past
+    # what the vehicle flew during the upload
+    for p in outcomes:
+        assert p["continued_index"] >= p["intended_index"]
+        assert p["corrected"] or p["reported_index"] == p["continued_index"]
 
 
 def test_the_run_directory_matches_the_log(demo) -> None:
@@ -303,24 +310,6 @@ def test_a_route_push_lost_on_the_link_is_sent_again_when_it_recovers(
     assert recovered and lost["t_s"] <= recovered[0]["t_s"] <= again["t_s"]
     assert not res.data["ground_degraded"]
     assert not [e for e in events if e["type"] == "timeout"]
-
-
-def test_when_the_lead_in_would_outgrow_the_vehicle_the_drone_holds_and_restarts(
-    tmp_path,
-) -> None:
-    # a lead-in this long does not fit the vehicle's 2000 items: every in-flight
-    # replacement falls back to hold, upload, start at item 0
-    res, events = _run(tmp_path, lead_in_margin_items=1990)
-    assert res.data["final_state"] == "complete", res.data["reason"]
-    notes = [e for e in events if e["type"] == "upload_note"]
-    assert notes and "hold, upload and start at item 0" in notes[0]["note"]
-    assert not [e for e in events if e.get("kind") == "replace_in_flight"]
-    after = [e for e in events if e["t_s"] >= notes[0]["t_s"]]
-    kinds = [(e["type"], e.get("command") or e.get("kind")) for e in after]
-    i = kinds.index(("command", "hold"))
-    assert kinds[i + 1 :].index(("upload", "sweeps")) < kinds[i + 1 :].index(
-        ("command", "mission_start")
-    )
 
 
 def test_a_route_the_agent_refuses_is_reported_unresolved_not_waited_for(

@@ -250,11 +250,18 @@ def test_mission_flight_reports_reached_items_and_finishes_loitering() -> None:
         assert c.command(M.MAV_CMD_MISSION_START, 0, 0) == 0
         c.wait("STATUSTEXT", lambda m: "Mission finished, loitering" in m.text, since=t,
                timeout_s=20.0)  # fmt: skip
-        reached = []
+        reached, current = [], []
         for m in c.messages("MISSION_ITEM_REACHED", t):
             if not reached or reached[-1] != m.seq:
                 reached.append(m.seq)
-        assert reached == [0, 2, 3]  # DO items are not reported
+        for m in c.messages("MISSION_CURRENT", t):
+            if not current or current[-1] != m.seq:
+                current.append(m.seq)
+        # As PX4 SITL: one report per navigator cycle, so a DO item run behind a reached
+        # item is the one reported reached (takeoff 0 + ROI 1 -> 1, waypoint 3 +
+        # ROI_NONE 4 -> 4), and a DO item is never current except at the mission's end.
+        assert reached == [1, 2, 4]
+        assert current == [0, 2, 3, 4]
         mc = c.wait("MISSION_CURRENT", since=time.monotonic(), timeout_s=2.0)
         assert mc.mission_state == MissionState.COMPLETE and mc.seq == 4
         hb = c.wait("HEARTBEAT", since=time.monotonic(), timeout_s=2.0)
@@ -292,7 +299,10 @@ def test_kinematics_speed_limits_roi_yaw_and_the_time_scale() -> None:
         assert v.state().battery_remaining < 1.0
 
 
-def test_in_flight_upload_keeps_the_index_clamped_and_drops_the_roi() -> None:
+def test_in_flight_upload_keeps_the_index_clamped_unless_an_item_is_flagged() -> None:
+    """PX4's rules (observed on PX4 SITL, ``coglance sim fidelity``): with no item
+    flagged ``current`` the old index is kept, clamped to the new length; a flagged
+    item becomes current at once; the old mission's ROI is dropped either way."""
     with vehicle_and_client(speedup=15.0, rates_hz=FAST_MC) as (v, c):
         c.wait("HOME_POSITION", since=0.0)
         first = [
@@ -305,18 +315,21 @@ def test_in_flight_upload_keeps_the_index_clamped_and_drops_the_roi() -> None:
         c.command(M.MAV_CMD_MISSION_START, 0, 0)
         c.wait("MISSION_CURRENT", lambda m: m.seq == 4, timeout_s=10.0)
         assert v.state().roi is not None
-        ack2 = c.upload([c.item(0, command=M.MAV_CMD_NAV_TAKEOFF, z=10.0),
-                         wp(c, 1, dn=-5.0), wp(c, 2, dn=-10.0)])  # fmt: skip
+        ack2 = c.upload([c.item(0, command=M.MAV_CMD_NAV_TAKEOFF, z=10.0, current=0),
+                         wp(c, 1, dn=-5.0), wp(c, 2, dn=-10.0, param1=30.0)])  # fmt: skip
         mc = c.wait("MISSION_CURRENT", lambda m: m.mission_id == ack2.opaque_id)
         assert mc.seq == 2 and mc.total == 3  # kept index 4, clamped to the new length
         s = v.state()
         assert s.mode is Px4Mode.AUTO_MISSION and s.roi is None
+        ack3 = c.upload([c.item(0, command=M.MAV_CMD_NAV_TAKEOFF, z=10.0, current=0),
+                         wp(c, 1, dn=-6.0, current=1, param1=30.0),
+                         wp(c, 2, dn=-10.0)])  # fmt: skip
+        mc = c.wait("MISSION_CURRENT", lambda m: m.mission_id == ack3.opaque_id)
+        assert mc.seq == 1  # the flagged item, at once
         # MISSION_SET_CURRENT moves it (the message, not the unsupported command).
-        # The change is reported at once; the vehicle may reach item 1 (about 0.2 s here)
-        # before the next periodic report, so look from before the send.
         t = time.monotonic()
-        c.send(c.codec.mission_set_current_encode(1, 1, 1))
-        c.wait("MISSION_CURRENT", lambda m: m.seq == 1 and m.mission_id == ack2.opaque_id,
+        c.send(c.codec.mission_set_current_encode(1, 1, 2))
+        c.wait("MISSION_CURRENT", lambda m: m.seq == 2 and m.mission_id == ack3.opaque_id,
                since=t)  # fmt: skip
 
 

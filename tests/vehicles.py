@@ -1,0 +1,112 @@
+"""The two vehicles the drone side is tested against: the simulated PX4 and real PX4.
+
+Real PX4 SITL (SIH quadrotor) is started through the ``px4-sih`` script named by
+``$COGLANCE_PX4_SIH`` (``make test`` sets it when ``../shared/px4-sitl/px4-sih``
+exists); without it the ``px4`` cases are skipped with :data:`PX4_MISSING`. Each case
+gets a fresh vehicle at the construction site's home. ``$COGLANCE_PX4_SPEED`` sets
+PX4's speed factor (default :data:`PX4_SPEED`).
+
+Tests parametrised with :data:`VEHICLES` run once against each; they use what the
+link reports (what a user of the link sees) and check the simulated vehicle's own
+state only where ``vehicle.sim`` is set.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+
+from fleet.drone import LinkOptions, MavsdkDroneLink
+from sim.px4 import SimulatedPX4
+from sim.px4_sitl import Px4Sitl, script_from_env
+from tests.fleet.sweep_routes import FRAME
+
+__all__ = ["PX4_MISSING", "PX4_SPEED", "VEHICLES", "Vehicle", "px4_script", "vehicle"]
+
+#: PX4 SITL's speed factor in the tests: SIH kept lockstep at 5x on 2 cores beside the
+#: rest of the mission stack (see the README's real-PX4 section).
+PX4_SPEED = float(os.environ.get("COGLANCE_PX4_SPEED", "5"))
+PX4_MISSING = (
+    "real PX4 not available: set COGLANCE_PX4_SIH to PX4 SITL's px4-sih script "
+    "(make test does when ../shared/px4-sitl/px4-sih exists)"
+)
+
+
+def px4_script() -> Any:
+    return script_from_env()
+
+
+needs_px4 = pytest.mark.skipif(px4_script() is None, reason=PX4_MISSING)
+#: ``@pytest.mark.parametrize("kind", VEHICLES)``: once on the simulated vehicle, once
+#: on real PX4 SITL (marked ``px4``, skipped without it).
+VEHICLES = [
+    pytest.param("sim", id="sim"),
+    pytest.param("px4", id="px4", marks=[pytest.mark.px4, needs_px4]),
+]
+
+
+@dataclass
+class Vehicle:
+    """A started vehicle and a connected, healthy link to it."""
+
+    kind: str
+    link: MavsdkDroneLink
+    url: str
+    speed: float
+    sim: SimulatedPX4 | None = None
+
+    def wall_s(self, vehicle_s: float) -> float:
+        """Wall seconds for ``vehicle_s`` of the vehicle's time, with slack for a busy
+        machine (bounds for waits, never assertions on time)."""
+        return vehicle_s / self.speed * 3.0 + 10.0
+
+
+@asynccontextmanager
+async def vehicle(
+    kind: str,
+    *,
+    speed: float | None = None,
+    options: LinkOptions | None = None,
+    **sim_config: Any,
+) -> AsyncIterator[Vehicle]:
+    """A fresh vehicle of ``kind`` ("sim" or "px4") at the site origin, and its link.
+
+    ``speed``: the simulated vehicle's speed-up (default 25) or PX4's speed factor
+    (default :data:`PX4_SPEED`); ``sim_config``: :class:`sim.px4.VehicleConfig` fields
+    for the simulated one.
+    """
+    opts = options or LinkOptions(settle_s=0.3)
+    home = (FRAME.origin_lat_deg, FRAME.origin_lon_deg, FRAME.origin_alt_m)
+    px4: Px4Sitl | None = None
+    sim: SimulatedPX4 | None = None
+    if kind == "sim":
+        rate = speed or 25.0
+        cfg = {"speedup": rate, "rates_hz": {"MISSION_CURRENT": 4.0}, **sim_config}
+        sim, url = SimulatedPX4.on_loopback(
+            home_lat_deg=home[0], home_lon_deg=home[1], home_alt_amsl_m=home[2], **cfg
+        )
+    elif kind == "px4":
+        script = px4_script()
+        if script is None:
+            pytest.skip(PX4_MISSING)
+        rate = speed or PX4_SPEED
+        px4 = Px4Sitl(script, home=home, speed=rate)
+        url = px4.start().url
+    else:
+        raise ValueError(f"vehicle kind must be 'sim' or 'px4', got {kind!r}")
+    link = MavsdkDroneLink("uav", frame=FRAME, options=opts)
+    try:
+        await link.connect(url, timeout_s=20.0)
+        await link.wait_healthy(timeout_s=60.0)
+        yield Vehicle(kind=kind, link=link, url=url, speed=rate, sim=sim)
+    finally:
+        await link.close()
+        if sim is not None:
+            sim.stop()
+        if px4 is not None:
+            px4.stop()
