@@ -377,7 +377,7 @@ class MavsdkDroneLink:
             sev = int(f.get("severity", 6))
             st = StatusText(
                 severity=_SEVERITY[sev] if 0 <= sev < len(_SEVERITY) else str(sev),
-                text=text,
+                text=text.rstrip(),  # PX4 ends texts it also sends as events with a tab
                 time_s=now,
             )
             w.texts.append(st)
@@ -1115,6 +1115,29 @@ class MavsdkDroneLink:
             f"{self.robot_id}: no MISSION_CURRENT for the new mission (id {mission_id:#x}) "
             f"within {self.options.valid_timeout_s:g} s of its upload"
         )
+
+    async def set_param(self, name: str, value: int | float) -> None:
+        """Set an autopilot parameter (PX4's ``GF_ACTION``, ``RTL_RETURN_ALT`` …): an
+        ``int`` as an integer parameter, a ``float`` as a float one (PX4 refuses the
+        wrong type)."""
+        self._need()
+        from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
+
+        log.info("%s: -> set parameter %s = %s", self.robot_id, name, value)
+        param = ParamAsync(self._system)
+        try:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise LinkError(f"{self.robot_id}: parameter {name}: {value!r} is not a number")
+            setter = param.set_param_int if isinstance(value, int) else param.set_param_float
+            await asyncio.wait_for(setter(name, value), self.options.command_timeout_s)
+        except TimeoutError as exc:
+            raise LinkTimeout(f"{self.robot_id}: no answer setting parameter {name}") from exc
+        except ParamError as exc:
+            raise CommandRejected(
+                f"{self.robot_id}: the vehicle refused parameter {name} = {value} ({exc})",
+                command=f"set {name}",
+                result=str(exc).split(":")[0],
+            ) from exc
 
     async def clock_rate(self, *, sample_s: float = 2.0) -> float:
         """How many times faster than real time the vehicle's clock runs (1 on a real

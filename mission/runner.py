@@ -44,7 +44,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from coglance.errors import CoGlanceError, LinkError, PlanningError, UploadRejected
-from fleet.drone_types import DroneLink, FlightMode, LandedState
+from fleet.drone_types import DroneLink, LandedState
 from fleet.geo import LocalFrame
 from fleet.ground import GroundRoute, WaypointKind, ground_route
 from fleet.ground_api import RobotState
@@ -568,21 +568,9 @@ class MissionRunner:
         return Abort(Trigger.FATAL, f"{what}: {exc}")
 
     async def _upload_and_start(self, m: AerialMission, *, first_index: int, kind: str) -> None:
-        if self.watch.mode is FlightMode.MISSION:
-            # Still in AUTO.MISSION (e.g. the survey's loiter-unlimited end): PX4 would
-            # take the upload as an in-flight replacement and fly straight to the new
-            # item at its current index, on a leg nobody planned. Hold first.
-            try:
-                await self.drone.hold()
-            except LinkError as exc:
-                raise self._link_failure(f"hold before the {kind} upload refused", exc) from exc
-            self.events.emit("command", robot=self.uav.robot_id, command="hold", before=kind)
-            await self.watch.wait(
-                lambda: self.watch.mode is FlightMode.HOLD,
-                timeout_s=10,
-                what="the vehicle to hold",
-                poll_s=self.params.poll_s,
-            )
+        # Still in AUTO.MISSION (the survey's loiter-unlimited end), PX4 takes the upload
+        # as an in-flight replacement and flies the flagged item (0) at once; the start
+        # that follows is then no change.
         try:
             rep = await self.drone.upload_mission(m)
         except LinkError as exc:
@@ -1356,6 +1344,7 @@ class MissionRunner:
             latency_ms=round(latency * 1e3, 1),
             added=[t.task_id for t in new],
             removed=removed,
+            serving={p.robot_id: p.current_task_id for p in progress},
         )
         self._fire(Trigger.REPLANNED)
 

@@ -699,10 +699,12 @@ class Navigator:
             self._breached = False
             return
         p = self.params
-        inside = self.fence.contains((self.pm.e, self.pm.n))
-        if p.gf_max_ver_dist_m is not None and self.pm.u > p.gf_max_ver_dist_m:
-            inside = False
-        if inside:
+        why = None
+        if not self.fence.contains((self.pm.e, self.pm.n)):
+            why = "Geofence: approaching or outside geofence"
+        elif p.gf_max_ver_dist_m is not None and self.pm.u > p.gf_max_ver_dist_m:
+            why = "Geofence: exceeding maximum altitude above Home"
+        if why is None:
             self._breached = False
             return
         if self._breached:
@@ -711,14 +713,11 @@ class Navigator:
         action = p.gf_action
         if action is GeofenceAction.NONE:
             return
-        text = {
-            GeofenceAction.WARN: "Geofence breached",
-            GeofenceAction.HOLD: "Geofence breached, holding",
-            GeofenceAction.RETURN: "Geofence breached, returning to launch",
-            GeofenceAction.TERMINATE: "Geofence breached, terminating: landing",
-            GeofenceAction.LAND: "Geofence breached, landing",
-        }[action]
-        self.statustext(text, SEV_CRIT)
+        # PX4 SITL, GF_ACTION 3 on a breach: the reason, then its failsafe's words
+        self.statustext(why, SEV_CRIT)
+        if action is GeofenceAction.WARN:
+            return
+        self.statustext("Failsafe activated", SEV_CRIT)
         if action is GeofenceAction.HOLD:
             self._enter(Px4Mode.AUTO_LOITER)
         elif action is GeofenceAction.RETURN:

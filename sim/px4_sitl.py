@@ -21,6 +21,7 @@ the build itself is never written to.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import shutil
@@ -205,10 +206,13 @@ class Px4Sitl:
             speed=self.speed,
             system_id=n + 1,
         )
+        # PX4 runs in its own session: stop it if this process exits without stop()
+        atexit.register(self.stop)
         return self.started
 
     def stop(self) -> None:
         """Stop the process this object started (by its work directory) and clean up."""
+        atexit.unregister(self.stop)
         if self.started is not None:
             script = runnable_script(self.script, Path(self._tmp.name)) if self._tmp else None
             if script is not None:

@@ -8,12 +8,19 @@ from __future__ import annotations
 
 import argparse
 
-from mission.commands import sim_dataset, sim_drone, sim_fidelity, sim_obstacles, sim_preview
+from mission.commands import (
+    sim_dataset,
+    sim_drone,
+    sim_fidelity,
+    sim_obstacles,
+    sim_preview,
+    sim_px4,
+)
 
 __all__ = ["SIM_COMMANDS", "register"]
 
 #: ``coglance sim`` subcommand modules (added as the simulators land).
-SIM_COMMANDS: tuple = (sim_drone, sim_fidelity, sim_dataset, sim_preview, sim_obstacles)
+SIM_COMMANDS: tuple = (sim_drone, sim_px4, sim_fidelity, sim_dataset, sim_preview, sim_obstacles)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

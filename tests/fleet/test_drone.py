@@ -47,7 +47,7 @@ from sim.px4 import GeofenceAction, SimulatedPX4, VehicleConfig
 from sim.px4_wire import Px4Mode
 from sim.relay import LinkImpairment, LossyRelay
 from tests.fleet.sweep_routes import FRAME, fence, sweep_route, sweep_stop
-from tests.vehicles import VEHICLES, Vehicle, vehicle
+from tests.vehicles import VEHICLES, Vehicle, needs_px4, vehicle
 
 T = TypeVar("T")
 START_EN = (0.0, 0.0)  # home = the site origin in these tests
@@ -345,7 +345,8 @@ def test_geofence_breach_is_handled_by_the_vehicle_and_reported(
                     break
             await until(lambda: not v.state().armed, 30.0, "landing after RTL")
             await until(lambda: "Disarmed by landing" in texts, 5.0, "the landing text")
-            assert any("Geofence breached" in t for t in texts)
+            assert any("Geofence: approaching or outside geofence" in t for t in texts)
+            assert any("Failsafe activated" in t for t in texts)
             listener.cancel()
             # A fence that leaves home outside is refused before upload.
             away = fence().shrunk(1.0)
@@ -355,6 +356,41 @@ def test_geofence_breach_is_handled_by_the_vehicle_and_reported(
     run(body(), timeout_s=90.0)
     sent = " ".join(r.getMessage() for r in caplog.records)
     assert "-> arm" in sent and "-> takeoff to 8.0 m" in sent
+
+
+@pytest.mark.px4
+@needs_px4
+def test_px4_takes_its_geofence_action_on_a_breach_and_says_why() -> None:
+    """PX4 refuses every command that would cross its fence ("Reposition is outside
+    geofence"), so the breach is made with its own maximum distance from home
+    (GF_MAX_HOR_DIST) shrunk below where the vehicle is; GF_ACTION 3 returns."""
+
+    async def body() -> None:
+        async with vehicle("px4") as veh:
+            link = veh.link
+            texts: list[str] = []
+
+            async def listen() -> None:
+                async for t in link.status_texts():
+                    texts.append(t.text)
+
+            listener = asyncio.create_task(listen())
+            await link.upload_geofence(fence(), FRAME)
+            await link.set_param("GF_ACTION", 3)
+            m = sweep_mission(sweep_route(sweep_stop("occ-1", 20.0, 15.0, hold_s=30.0)))
+            await fly_to(veh, m, m.index_of("occ-1", 1))
+            await link.set_param("GF_MAX_HOR_DIST", 10.0)  # the vehicle is ~25 m out
+            async for mode in link.flight_modes():
+                if mode is FlightMode.RETURN_TO_LAUNCH:
+                    break
+            await until(lambda: "Disarmed by landing" in texts, veh.wall_s(120.0), "landing")
+            listener.cancel()
+            assert "Geofence: exceeding maximum distance to Home" in texts
+            assert any(t.startswith("Failsafe activated") for t in texts)
+            with pytest.raises(CommandRejected):
+                await link.set_param("NO_SUCH_PARAM", 1)
+
+    run(body(), timeout_s=300.0)
 
 
 def _shifted(frame: Any, de_m: float) -> Any:

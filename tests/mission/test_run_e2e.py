@@ -89,6 +89,7 @@ def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
     certs = {e["occlusion"]: e for e in events if e["type"] == "certification"}
     # which robot's route each occlusion node was planned into (the last plan that had it)
     robot_of: dict[str, str] = {}
+    planned_for: dict[str, set[str]] = defaultdict(set)  # every robot any plan gave it to
     nodes_of: dict[str, set[str]] = defaultdict(set)
     unserved: set[str] = set()  # in the last plan that listed them: reported, not flown
     for p in (e for e in events if e["type"] == "plan"):
@@ -96,6 +97,7 @@ def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
             for tid in tids:
                 if tid.startswith("occ-"):
                     robot_of[tid] = robot
+                    planned_for[tid].add(robot)
                     nodes_of[tid[4:].split("/")[0]].add(tid)
                     unserved.discard(tid)
         for u in p["unserved"]:
@@ -109,9 +111,11 @@ def test_allocation_rules_hold_on_the_vehicles(demo) -> None:
     checked = {"ground": 0, "both": 0}
     for oid, c in certs.items():
         nodes = nodes_of.get(oid, set())
-        # every node is visited only by the robot it was planned for
+        # every node is visited only by a robot it was planned for (an `either` node a
+        # re-plan moved to the quadruped may still be finished by the drone, which flies
+        # on through its old mission while the new one is uploaded)
         for tid in nodes:
-            assert visits.get(tid, set()) <= {robot_of.get(tid)}, (tid, visits.get(tid))
+            assert visits.get(tid, set()) <= planned_for[tid], (tid, visits.get(tid))
         if not any(visits.get(t) for t in nodes):
             continue  # never reached: reported unresolved
         if c["decision"] == "certified" and c["label"] == "ground":

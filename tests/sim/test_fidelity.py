@@ -58,7 +58,7 @@ def test_the_simulated_vehicle_matches_the_recorded_px4_session() -> None:
         vehicle.stop()
     rows = compare(px4, sim)
     exact = [r for r in rows if r.kind is Kind.EXACT]
-    assert len(exact) >= 30
+    assert len(exact) >= 33
     assert all(r.same for r in exact), render(rows, "PX4 SITL (recorded)", "simulated PX4")
 
 

@@ -344,7 +344,7 @@ def test_rtl_lands_and_disarms_and_geofence_breach_takes_the_configured_action()
                v.pose().u_m > 7.5, timeout_s=10.0)  # fmt: skip
         t = time.monotonic()
         v.inject_breach()
-        c.wait("STATUSTEXT", lambda m: "Geofence breached" in m.text, since=t)
+        c.wait("STATUSTEXT", lambda m: "approaching or outside geofence" in m.text, since=t)
         c.wait("HEARTBEAT", lambda m: m.custom_mode == Px4Mode.AUTO_RTL.custom_mode, since=t)
         c.wait("STATUSTEXT", lambda m: "Disarmed by landing" in m.text, since=t, timeout_s=20.0)
         assert c.text_seen("Landing detected", t) and c.text_seen("RTL: start return", t)
