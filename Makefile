@@ -58,7 +58,7 @@ OCC_ARCH      ?= nano
 DET_ARCH      ?= nano-s4
 OCC_FLAGS     ?=
 DET_FLAGS     ?= --bf16
-CG            := $(PY) -m mission.cli
+CG            := $(PY) -m coglance.mission.cli
 D             := $(MODELS_DIR)/data
 
 models: models-data models-train models-ship
@@ -101,4 +101,4 @@ models-ship: $(STAMP)
 	$(CG) eval --model $(WEIGHTS)/detector.onnx --data $(D)/det-calib --split test --export-scores $(MODELS_DIR)/detection_scores.npz --json > $(WEIGHTS)/eval/detector_calib.json
 	$(CG) calibrate $(MODELS_DIR)/allocation_scores.npz --alpha 0.15 --delta 0.1 --epsilon 0.15 --class-names ground,either,both --objectness confidence --min-support 100 --out $(WEIGHTS)/calibration/allocation.json --report $(WEIGHTS)/calibration/allocation --test-fraction 0.3 --seed 0
 	$(CG) calibrate $(MODELS_DIR)/detection_scores.npz --alpha 0.2 --delta 0.1 --epsilon 0.2 --objectness confidence --min-support 100 --out $(WEIGHTS)/calibration/detection.json --report $(WEIGHTS)/calibration/detection --test-fraction 0.3 --seed 0
-	$(PY) -m perception.weights.manifest --root $(WEIGHTS) --eval occlusion=$(WEIGHTS)/eval/occlusion_test.json --eval detector=$(WEIGHTS)/eval/detector_test.json --command "make models OCC_EPOCHS=$(OCC_EPOCHS) DET_EPOCHS=$(DET_EPOCHS) OCC_ARCH=$(OCC_ARCH) DET_ARCH=$(DET_ARCH) OCC_FLAGS=$(OCC_FLAGS) DET_FLAGS=$(DET_FLAGS) TRAIN_THREADS=$(TRAIN_THREADS)"
+	$(PY) -m coglance.perception.weights.manifest --root $(WEIGHTS) --eval occlusion=$(WEIGHTS)/eval/occlusion_test.json --eval detector=$(WEIGHTS)/eval/detector_test.json --command "make models OCC_EPOCHS=$(OCC_EPOCHS) DET_EPOCHS=$(DET_EPOCHS) OCC_ARCH=$(OCC_ARCH) DET_ARCH=$(DET_ARCH) OCC_FLAGS=$(OCC_FLAGS) DET_FLAGS=$(DET_FLAGS) TRAIN_THREADS=$(TRAIN_THREADS)"

@@ -20,7 +20,7 @@ ledger's rules): a certified ``person``, an abstention whose set holds ``person`
 each outcome, for people, distractors and clutter; per target the share the drone's 8
 looks or the quadruped's 2 looks certified as a person; and people by placement.
 
-    PYTHONPATH=. python bench/closer_look.py [--worlds 8] [--threads 2]
+    python bench/closer_look.py [--worlds 8] [--threads 2]
 """
 
 from __future__ import annotations
@@ -28,32 +28,27 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-sys.path.insert(0, str(_HERE.parent))
+import numpy as np
+from shapely.geometry import Point
 
-import numpy as np  # noqa: E402
-from shapely.geometry import Point  # noqa: E402
-
-from fleet.geo import bearing_deg  # noqa: E402
-from fleet.routing_costs import Site, TravelModel  # noqa: E402
-from fleet.viewpoints import ground_viewpoint  # noqa: E402
-from mission.decisions import DecisionKind  # noqa: E402
-from mission.runner import ground_robot  # noqa: E402
-from mission.scoring import put_on  # noqa: E402
-from mission.session import System, build_pipeline  # noqa: E402
-from mission.sim_wiring import SimCameras, world_truth  # noqa: E402
-from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
-from perception.types import View  # noqa: E402
-from sim.appearance import FrameLook  # noqa: E402
-from sim.camera import ground_camera  # noqa: E402
-from sim.layout import seeded_world  # noqa: E402
-from sim.truth import observe  # noqa: E402
-from tests.perception.simframes import sim_frame  # noqa: E402
+from coglance.fleet.geo import bearing_deg
+from coglance.fleet.routing_costs import Site, TravelModel
+from coglance.fleet.viewpoints import ground_viewpoint
+from coglance.mission.decisions import DecisionKind
+from coglance.mission.runner import ground_robot
+from coglance.mission.scoring import put_on
+from coglance.mission.session import System, build_pipeline
+from coglance.mission.sim_wiring import SimCameras, world_truth
+from coglance.mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission
+from coglance.perception.types import View
+from coglance.sim.appearance import FrameLook
+from coglance.sim.camera import ground_camera
+from coglance.sim.frames import sim_frame
+from coglance.sim.layout import seeded_world
+from coglance.sim.truth import observe
 
 MISSIONS = ("missions/construction-site", "missions/brush-area")
 #: World seeds far from the missions' own (7, 11) and the datasets' (101-303).

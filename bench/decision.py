@@ -16,40 +16,39 @@ mission (what is handed to the link). Two decisions are timed:
 Rendering the frame is not counted (a real camera delivers it). Prints a table with
 median and p95 in milliseconds. Target: under 250 ms on this CPU.
 
-    PYTHONPATH=. python bench/decision.py [--frames 30] [--threads 2]
+    python bench/decision.py [--frames 30] [--threads 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 # bench/ holds uq.py and perception.py, named like the packages: take bench/ off the
 # import path (Python puts the script's directory first) and put the repository on it.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-sys.path.insert(0, str(_HERE.parent))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from coglance.labels import PLATFORM_LABELS  # noqa: E402
-from fleet.mavlink_mission import EndAction, SweepOptions, build_aerial_mission, validate_mission  # noqa: E402
-from fleet.routing import Objective, Problem, RobotProgress, replan, solve  # noqa: E402
-from fleet.routing_costs import Site  # noqa: E402
-from fleet.routing_params import SolveParams  # noqa: E402
-from fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, build_tasks  # noqa: E402
-from mission.decisions import TwoStageCertifier  # noqa: E402
-from mission.events import EventLog  # noqa: E402
-from mission.knowledge import Knowledge  # noqa: E402
-from mission.pipeline import Pipeline  # noqa: E402
-from mission.sim_wiring import SimCameras  # noqa: E402
-from mission.spec import load_mission  # noqa: E402
-from perception.types import CameraPose, Frame, View  # noqa: E402
-from sim.layout import seeded_world  # noqa: E402
+from coglance.fleet.mavlink_mission import (
+    EndAction,
+    SweepOptions,
+    build_aerial_mission,
+    validate_mission,
+)
+from coglance.fleet.routing import Objective, Problem, RobotProgress, replan, solve
+from coglance.fleet.routing_costs import Site
+from coglance.fleet.routing_params import SolveParams
+from coglance.fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, build_tasks
+from coglance.labels import PLATFORM_LABELS
+from coglance.mission.decisions import TwoStageCertifier
+from coglance.mission.events import EventLog
+from coglance.mission.knowledge import Knowledge
+from coglance.mission.pipeline import Pipeline
+from coglance.mission.sim_wiring import SimCameras
+from coglance.mission.spec import load_mission
+from coglance.perception.types import CameraPose, Frame, View
+from coglance.sim.layout import seeded_world
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -67,9 +66,9 @@ def main() -> None:
     )
     args = ap.parse_args()
 
-    import uq
-    from perception.runtime import OcclusionSegmenter, PersonDetector
-    from perception.weights import default_paths
+    from coglance import uq
+    from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
+    from coglance.perception.weights import default_paths
 
     spec = load_mission(args.mission)
     world = seeded_world(spec, density=args.density)
@@ -95,7 +94,7 @@ def main() -> None:
         yaw = float(rng.uniform(0, 360))
         fid, rgb, cam = cams.render_aerial(e_m=e, n_m=n, alt_m=10.0, yaw_deg=yaw, pitch_deg=-45.0)
         k = cam.intrinsics
-        from perception.types import CameraIntrinsics
+        from coglance.perception.types import CameraIntrinsics
 
         frames.append(
             Frame(

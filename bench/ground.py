@@ -12,7 +12,7 @@ The agent runs in its own process (``coglance ground-agent``, as on the robot) b
 default; ``--agent thread`` serves it from a thread of this process instead (how the
 mission controller runs the simulated robot; the two share one interpreter).
 
-Run: ``PYTHONPATH=. python bench/ground.py [--pushes 200] [--agent process|thread]``.
+Run: ``python bench/ground.py [--pushes 200] [--agent process|thread]``.
 """
 
 from __future__ import annotations
@@ -29,14 +29,13 @@ import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
+import numpy as np
+
+from coglance.fleet.geo import LocalFrame
+from coglance.fleet.ground import GroundRoute, GroundWaypoint, WaypointKind
+from coglance.fleet.ground_link import GroundLink
+
 _REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(_REPO))
-
-import numpy as np  # noqa: E402
-
-from fleet.geo import LocalFrame  # noqa: E402
-from fleet.ground import GroundRoute, GroundWaypoint, WaypointKind  # noqa: E402
-from fleet.ground_link import GroundLink  # noqa: E402
 
 FRAME = LocalFrame(origin_lat_deg=47.397742, origin_lon_deg=8.545594, origin_alt_m=488.0)
 
@@ -106,11 +105,11 @@ def start_process_agent(tmp: Path) -> tuple[subprocess.Popen, str, str]:
     token_file.chmod(0o600)
     proc = subprocess.Popen(
         [
-            sys.executable, "-m", "mission.cli", "ground-agent", "--listen", "127.0.0.1:0",
+            sys.executable, "-m", "coglance.mission.cli", "ground-agent", "--listen", "127.0.0.1:0",
             "--token-file", str(token_file), "--start", "47.397742,8.545594",
         ],
         stdout=subprocess.PIPE, text=True, cwd=_REPO,
-        env={**os.environ, "PYTHONPATH": str(_REPO)},
+        env=dict(os.environ),
     )  # fmt: skip
     sel = selectors.DefaultSelector()
     assert proc.stdout is not None
@@ -137,7 +136,7 @@ def main() -> None:
                 proc.send_signal(signal.SIGTERM)
                 proc.wait(timeout=15)
     else:
-        from sim.quadruped import start_sim_agent
+        from coglance.sim.quadruped import start_sim_agent
 
         agent = start_sim_agent(frame=FRAME)
         try:

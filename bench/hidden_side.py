@@ -26,40 +26,35 @@ calibrations (``mission.session.build_pipeline``). Prints, per placement and vie
 rule, how many of those people the frame shows (≥ 30 % visible) and certifies (a
 certified ``person`` put on them, ``mission.scoring.put_on``), and the walk to the stand.
 
-    PYTHONPATH=. python bench/hidden_side.py [--worlds 20] [--threads 2]   # about 1 minute
+    python bench/hidden_side.py [--worlds 20] [--threads 2]   # about 1 minute
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-sys.path.insert(0, str(_HERE.parent))
+import numpy as np
+from shapely.geometry import MultiPolygon, Point, Polygon
 
-import numpy as np  # noqa: E402
-from shapely.geometry import MultiPolygon, Point, Polygon  # noqa: E402
-
-from coglance.errors import CoGlanceError  # noqa: E402
-from fleet.routing_costs import Site, TravelModel  # noqa: E402
-from fleet.viewpoints import SightIndex, ground_viewpoint  # noqa: E402
-from mission.decisions import DecisionKind  # noqa: E402
-from mission.runner import ground_robot  # noqa: E402
-from mission.scoring import FIND_RADIUS_M, put_on  # noqa: E402
-from mission.session import System, build_pipeline  # noqa: E402
-from mission.sim_wiring import SimCameras, truth_prediction, world_truth  # noqa: E402
-from mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission  # noqa: E402
-from mission.survey import SurveyParams, survey_points  # noqa: E402
-from perception.georef import georeference_occlusion  # noqa: E402
-from perception.types import View  # noqa: E402
-from sim.appearance import FrameLook  # noqa: E402
-from sim.camera import ground_camera  # noqa: E402
-from sim.layout import seeded_world  # noqa: E402
-from sim.truth import observe  # noqa: E402
-from tests.perception.simframes import sim_frame  # noqa: E402
+from coglance.errors import CoGlanceError
+from coglance.fleet.routing_costs import Site, TravelModel
+from coglance.fleet.viewpoints import SightIndex, ground_viewpoint
+from coglance.mission.decisions import DecisionKind
+from coglance.mission.runner import ground_robot
+from coglance.mission.scoring import FIND_RADIUS_M, put_on
+from coglance.mission.session import System, build_pipeline
+from coglance.mission.sim_wiring import SimCameras, truth_prediction, world_truth
+from coglance.mission.spec import AerialRobotSpec, GroundRobotSpec, load_mission
+from coglance.mission.survey import SurveyParams, survey_points
+from coglance.perception.georef import georeference_occlusion
+from coglance.perception.types import View
+from coglance.sim.appearance import FrameLook
+from coglance.sim.camera import ground_camera
+from coglance.sim.frames import sim_frame
+from coglance.sim.layout import seeded_world
+from coglance.sim.truth import observe
 
 MISSIONS = ("missions/construction-site", "missions/brush-area")
 #: World seeds far from the missions' own (7, 11), the datasets' (101-303) and

@@ -9,9 +9,9 @@ it is tried with a single attempt and reported as failed when it gives up.
 
 Target: ≤ 0.5 s to upload and verify 400 items on loopback.
 
-    PYTHONPATH=$PWD python bench/mavlink.py                # table
-    PYTHONPATH=$PWD python bench/mavlink.py --json
-    PYTHONPATH=$PWD python bench/mavlink.py --sizes 100 400 --repeats 5 --lossy-repeats 2
+    python bench/mavlink.py                # table
+    python bench/mavlink.py --json
+    python bench/mavlink.py --sizes 100 400 --repeats 5 --lossy-repeats 2
 """
 
 from __future__ import annotations
@@ -25,15 +25,12 @@ import statistics
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coglance.errors import LinkError
-from fleet.drone import LinkOptions, MavsdkDroneLink
-from fleet.mavlink_mission import AerialMission, MissionItem, compare_items, renumbered
-from sim.px4 import SimulatedPX4, VehicleConfig
-from sim.relay import LinkImpairment, LossyRelay
+from coglance.fleet.drone import LinkOptions, MavsdkDroneLink
+from coglance.fleet.mavlink_mission import AerialMission, MissionItem, compare_items, renumbered
+from coglance.sim.px4 import SimulatedPX4, VehicleConfig
+from coglance.sim.relay import LinkImpairment, LossyRelay
 
 
 def free_port() -> int:

@@ -41,14 +41,13 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 SHIPPED = REPO / "perception" / "weights"
 TARGET_MS = 20.0
 
 
 def _synthetic_frame():
-    from perception.types import CameraIntrinsics, CameraPose, Frame
+    from coglance.perception.types import CameraIntrinsics, CameraPose, Frame
 
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
@@ -69,7 +68,7 @@ def _write_sim_frames(folder: Path, n: int) -> None:
     """Render ``n`` held-out aerial frames (fresh scenes) for the workers to cycle."""
     import cv2
 
-    from tests.perception.simframes import held_out_frames
+    from coglance.sim.frames import held_out_frames
 
     for i, sf in enumerate(held_out_frames(max(1, n // 4), 4)):
         if i >= n:
@@ -88,7 +87,7 @@ def _frames(folder: str | None) -> list:
         return [_synthetic_frame()]
     import cv2
 
-    from perception.types import CameraIntrinsics, CameraPose, Frame
+    from coglance.perception.types import CameraIntrinsics, CameraPose, Frame
 
     out = []
     for png in sorted(Path(folder).glob("*.png")):
@@ -113,7 +112,7 @@ def _peak_rss_mb() -> float:
 
 
 def worker(args: argparse.Namespace) -> None:
-    from perception.runtime import OcclusionSegmenter, PersonDetector
+    from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
 
     conf = 0.0 if args.random else None
     k = args.instances if args.random else 50
@@ -159,12 +158,12 @@ def worker(args: argparse.Namespace) -> None:
 def _export_random(tmp: Path) -> tuple[Path, Path]:
     import torch
 
-    from perception.data.samples import Task
-    from perception.export import export_onnx
-    from perception.model_card import ModelCard
-    from perception.models.centernet import build_model
-    from perception.training.checkpoint import save_checkpoint
-    from perception.training.trainer import ARCHITECTURES, input_size_for
+    from coglance.perception.data.samples import Task
+    from coglance.perception.export import export_onnx
+    from coglance.perception.model_card import ModelCard
+    from coglance.perception.models.centernet import build_model
+    from coglance.perception.training.checkpoint import save_checkpoint
+    from coglance.perception.training.trainer import ARCHITECTURES, input_size_for
 
     paths = []
     for task, names in (
@@ -186,8 +185,8 @@ def _export_random(tmp: Path) -> tuple[Path, Path]:
 
 
 def train_worker(args: argparse.Namespace) -> None:
-    from perception.data.samples import Task
-    from perception.training.trainer import TrainConfig, train
+    from coglance.perception.data.samples import Task
+    from coglance.perception.training.trainer import TrainConfig, train
 
     out = Path(args.data).parent / f"run_{args.task}_{args.threads}"
     cfg = TrainConfig(
@@ -206,7 +205,7 @@ def train_worker(args: argparse.Namespace) -> None:
 def training_table(args: argparse.Namespace) -> None:
     import os
 
-    from tests.perception.synthetic import write_dataset
+    from coglance.perception.data.synthetic import write_dataset
 
     n = 128
     print(f"training cost: nano, 320x240, batch 16, {n} synthetic frames, 2nd epoch timed")
@@ -253,13 +252,13 @@ def georef_table(args: argparse.Namespace) -> None:
     footprint cast from the true mask, and of each with the object's true ENU footprint.
     """
     from coglance.labels import PlatformLabel
-    from mission.scoring import footprint_overlap
-    from mission.sim_wiring import truth_prediction
-    from perception.decode import box_iou, mask_iou
-    from perception.evaluation import _greedy_match
-    from perception.georef import occlusion_footprint
-    from perception.runtime import OcclusionSegmenter, PersonDetector
-    from tests.perception.simframes import (
+    from coglance.mission.scoring import footprint_overlap
+    from coglance.mission.sim_wiring import truth_prediction
+    from coglance.perception.decode import box_iou, mask_iou
+    from coglance.perception.evaluation import _greedy_match
+    from coglance.perception.georef import occlusion_footprint
+    from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
+    from coglance.sim.frames import (
         held_out_frames,
         perception_camera,
         true_box_ground_error_m,

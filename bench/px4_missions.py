@@ -7,8 +7,8 @@ mission's seeded world at PX4's telemetry pose; the quadruped is the embedded
 simulation at the same speed). Prints one row per run: outcome, mission time, wall
 time, in-flight replacements and how they went on, viewpoints flown twice or skipped.
 
-    PYTHONPATH=$PWD python bench/px4_missions.py --px4-sih ../shared/px4-sitl/px4-sih
-    PYTHONPATH=$PWD python bench/px4_missions.py --runs 3 --speed 5 --json
+    python bench/px4_missions.py --px4-sih ../shared/px4-sitl/px4-sih
+    python bench/px4_missions.py --runs 3 --speed 5 --json
 """
 
 from __future__ import annotations
@@ -22,11 +22,10 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from coglance.mission.spec import load_mission
+from coglance.sim.px4_sitl import Px4Sitl, script_from_env
 
-from mission.spec import load_mission  # noqa: E402
-from sim.px4_sitl import Px4Sitl, script_from_env  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 
 def one_run(mission_dir: Path, script: Path, speed: float, out: Path) -> dict:
@@ -35,9 +34,9 @@ def one_run(mission_dir: Path, script: Path, speed: float, out: Path) -> dict:
     home = (uav.start_lat_deg, uav.start_lon_deg, spec.frame.origin_alt_m)
     with Px4Sitl(script, home=home, speed=speed) as px4:
         cmd = [
-            sys.executable, "-m", "mission.cli", "run", str(mission_dir), "--drone", px4.url,
-            "--camera", "sim", "--speedup", f"{speed:g}", "--run-dir", str(out), "--quiet",
-            "--json",
+            sys.executable, "-m", "coglance.mission.cli", "run", str(mission_dir),
+            "--drone", px4.url, "--camera", "sim", "--speedup", f"{speed:g}",
+            "--run-dir", str(out), "--quiet", "--json",
         ]  # fmt: skip
         t0 = time.monotonic()
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, check=False)

@@ -9,8 +9,8 @@ on a shared machine the CPU time is the steadier figure.
 
 Targets (issue 7): <= 30 ms/frame at 320×240; 2000 frames in under 5 minutes on 2 cores.
 
-    PYTHONPATH=$PWD python bench/render.py                     # 400 dataset frames
-    PYTHONPATH=$PWD python bench/render.py --frames 2000       # the full target run
+    python bench/render.py                     # 400 dataset frames
+    python bench/render.py --frames 2000       # the full target run
 """
 
 from __future__ import annotations
@@ -25,14 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mission.spec import load_mission
-from sim.appearance import FrameLook, SceneLook
-from sim.camera import aerial_camera
-from sim.dataset import DatasetConfig, generate_dataset
-from sim.layout import seeded_world
-from sim.scene_render import SceneRenderer
-from sim.truth import frame_truth
-from sim.world import World
+from coglance.mission.spec import load_mission
+from coglance.sim.appearance import FrameLook, SceneLook
+from coglance.sim.camera import aerial_camera
+from coglance.sim.dataset import DatasetConfig, generate_dataset
+from coglance.sim.layout import seeded_world
+from coglance.sim.scene_render import SceneRenderer
+from coglance.sim.truth import frame_truth
+from coglance.sim.world import World
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -15,7 +15,7 @@ world's own occlusions (``sim.layout.seeded_world`` for the mission, ~110 nodes)
   N = 10, to the exact optimum (Held-Karp).
 * re-plan: a 50-node plan in progress gets one new request.
 
-Run:  PYTHONPATH=$PWD OMP_NUM_THREADS=1 python bench/routing.py [--seeds 3] [--long-s 30]
+Run:  OMP_NUM_THREADS=1 python bench/routing.py [--seeds 3] [--long-s 30]
       [--only first|solvers|makespan|replan|ortools]
 """
 
@@ -33,11 +33,7 @@ import shapely
 from shapely import affinity
 from shapely.geometry import box
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from coglance.labels import PlatformLabel  # noqa: E402
-from fleet.routing import (  # noqa: E402
+from coglance.fleet.routing import (
     REPLAN_PARAMS,
     Objective,
     Plan,
@@ -50,8 +46,11 @@ from fleet.routing import (  # noqa: E402
     replan,
     solve,
 )
-from fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, build_tasks  # noqa: E402
-from mission.spec import load_mission  # noqa: E402
+from coglance.fleet.tasks import OcclusionTarget, Request, Robot, RobotKind, build_tasks
+from coglance.labels import PlatformLabel
+from coglance.mission.spec import load_mission
+
+REPO = Path(__file__).resolve().parents[1]
 
 MIX = ((PlatformLabel.EITHER, 0.547), (PlatformLabel.GROUND, 0.322), (PlatformLabel.BOTH, 0.131))
 
@@ -111,7 +110,7 @@ def occlusions(site: Site, n_nodes: int, seed: int) -> list[OcclusionTarget]:
 
 def world_occlusions(site: Site) -> list[OcclusionTarget]:
     """The simulated world's occlusions inside the fence (the mission's own scene)."""
-    from sim.layout import seeded_world
+    from coglance.sim.layout import seeded_world
 
     spec = load_mission(REPO / "missions" / "construction-site")
     world = seeded_world(spec)
@@ -371,7 +370,7 @@ def bench_matrix_vs_callback(site: Site, robots: tuple[Robot, ...]) -> None:
     """OR-Tools with RegisterTransitMatrix vs a Python transit callback, same search."""
     from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
-    from fleet.routing_ortools import build_model
+    from coglance.fleet.routing_ortools import build_model
 
     def run(m, callback: bool) -> tuple[float, int]:
         _, model = build_model(m, python_callbacks=callback)
@@ -421,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "ortools"):
         bench_matrix_vs_callback(site, robots)
     if args.png is not None:
-        from fleet.routemap import save_route_map
+        from coglance.fleet.routemap import save_route_map
 
         occ = occlusions(site, 50, 0)
         occ[3] = replace(occ[3], label=None)

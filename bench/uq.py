@@ -11,28 +11,22 @@ Prints a table of wall-clock times (best of ``--repeat`` runs) for
 
 and the ratio of the baseline to stage 1. Target: full calibration under 1 s.
 
-Run: ``PYTHONPATH=. python bench/uq.py [--n 1000000] [--classes 10] [--repeat 3]``.
+Run: ``python bench/uq.py [--n 1000000] [--classes 10] [--repeat 3]``.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 # This file is named like the package it measures: take bench/ off the import path
 # (Python puts the script's directory first) and make sure the repository is on it.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-sys.path.insert(0, str(_HERE.parent))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from uq.risk import RiskCalibration, RiskCurve, calibrate_risk, default_grid  # noqa: E402
-from uq.synthetic import cifar_like  # noqa: E402
-from uq.two_stage import calibrate  # noqa: E402
+from coglance.uq.risk import RiskCalibration, RiskCurve, calibrate_risk, default_grid
+from coglance.uq.synthetic import cifar_like
+from coglance.uq.two_stage import calibrate
 
 
 def best_of(repeat: int, fn: Callable[[], object]) -> tuple[float, object]:

@@ -59,7 +59,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from coglance.errors import LinkError, LinkTimeout, UploadRejected
-from fleet.drone_types import (
+from coglance.fleet.drone_types import (
     AttitudeSample,
     BatterySample,
     CameraPose,
@@ -75,8 +75,8 @@ from fleet.drone_types import (
     StatusText,
     UploadReport,
 )
-from fleet.geo import Geofence, LocalFrame
-from fleet.mavlink_mission import (
+from coglance.fleet.geo import Geofence, LocalFrame
+from coglance.fleet.mavlink_mission import (
     AerialMission,
     MavCmd,
     MissionItem,
@@ -86,7 +86,7 @@ from fleet.mavlink_mission import (
     renumbered,
     viewpoint_key,
 )
-from fleet.mission_transfer import Downloader, Outgoing, TransferOutcome, Uploader
+from coglance.fleet.mission_transfer import Downloader, Outgoing, TransferOutcome, Uploader
 
 __all__ = [
     "AttitudeSample",

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 from coglance.errors import LinkError
-from fleet.geo import Geofence, LocalFrame
-from fleet.mavlink_mission import AerialMission
+from coglance.fleet.geo import Geofence, LocalFrame
+from coglance.fleet.mavlink_mission import AerialMission
 
 __all__ = [
     "AttitudeSample",

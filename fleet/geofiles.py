@@ -29,7 +29,7 @@ from shapely.geometry import Polygon
 from shapely.validation import explain_validity
 
 from coglance.errors import MissionFileError
-from fleet.geo import Circle, Geofence, LocalFrame, Obstacle, Obstacles
+from coglance.fleet.geo import Circle, Geofence, LocalFrame, Obstacle, Obstacles
 
 __all__ = [
     "geofence_from_geojson",

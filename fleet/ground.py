@@ -30,8 +30,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from coglance.errors import PlanningError
-from fleet.geo import LocalFrame
-from fleet.routes import RobotRoute
+from coglance.fleet.geo import LocalFrame
+from coglance.fleet.routes import RobotRoute
 
 __all__ = [
     "MAX_HOLD_S",

@@ -87,8 +87,8 @@ from fastapi.security import HTTPBearer
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from coglance.errors import CoGlanceError, PlanningError, UploadRejected
-from fleet.ground import GroundRoute
-from fleet.ground_api import (
+from coglance.fleet.ground import GroundRoute
+from coglance.fleet.ground_api import (
     API_PREFIX,
     API_VERSION,
     ErrorBody,

@@ -18,7 +18,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, StrictInt, model_validator
 
-from fleet.ground import (
+from coglance.fleet.ground import (
     MAX_HOLD_S,
     MAX_REVISION,
     MAX_WAYPOINTS,

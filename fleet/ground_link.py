@@ -36,9 +36,9 @@ import numpy as np
 from pydantic import ValidationError
 
 from coglance.errors import LinkError, LinkTimeout, UploadRejected
-from fleet.geo import LocalFrame
-from fleet.ground import GroundRoute
-from fleet.ground_api import (
+from coglance.fleet.geo import LocalFrame
+from coglance.fleet.ground import GroundRoute
+from coglance.fleet.ground_api import (
     API_PREFIX,
     ErrorBody,
     FrameBody,

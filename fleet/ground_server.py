@@ -29,7 +29,7 @@ from typing import Any
 import uvicorn
 
 from coglance.errors import LinkError, LinkTimeout
-from fleet.ground_agent import AgentConfigError
+from coglance.fleet.ground_agent import AgentConfigError
 
 __all__ = [
     "AgentServer",

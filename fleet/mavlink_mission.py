@@ -40,8 +40,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from coglance.errors import GeofenceViolation, PlanningError
-from fleet.geo import Geofence, LocalFrame, bearing_deg
-from fleet.routes import RobotRoute, Stop
+from coglance.fleet.geo import Geofence, LocalFrame, bearing_deg
+from coglance.fleet.routes import RobotRoute, Stop
 
 __all__ = [
     "PX4_MISSION_COMMANDS",

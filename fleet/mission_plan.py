@@ -29,9 +29,9 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import MissionFileError
-from fleet.geo import Geofence, LocalFrame
-from fleet.geofiles import geofence_from_plan, plan_document, read_json
-from fleet.mavlink_mission import (
+from coglance.fleet.geo import Geofence, LocalFrame
+from coglance.fleet.geofiles import geofence_from_plan, plan_document, read_json
+from coglance.fleet.mavlink_mission import (
     LATLON_SCALE,
     AerialMission,
     ItemRole,

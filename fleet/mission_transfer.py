@@ -32,7 +32,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from fleet.mavlink_mission import MissionItem
+from coglance.fleet.mavlink_mission import MissionItem
 
 __all__ = ["Downloader", "Outgoing", "TransferOutcome", "Uploader", "item_fields"]
 

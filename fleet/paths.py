@@ -54,7 +54,7 @@ from shapely.geometry.polygon import orient
 from shapely.ops import nearest_points, unary_union
 
 from coglance.errors import PlanningError
-from fleet.geo import Geofence
+from coglance.fleet.geo import Geofence
 
 __all__ = ["PathPlanner", "fence_blockers", "fence_inclusion"]
 

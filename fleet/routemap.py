@@ -20,9 +20,9 @@ from matplotlib.patches import Polygon as PolygonPatch
 from shapely.geometry import Polygon
 
 from coglance.errors import PlanningError
+from coglance.fleet.routing import Plan
+from coglance.fleet.tasks import RobotKind
 from coglance.labels import PlatformLabel
-from fleet.routing import Plan
-from fleet.tasks import RobotKind
 
 __all__ = ["LABEL_COLOURS", "route_map_figure", "save_route_map"]
 

@@ -32,9 +32,9 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
 from coglance.errors import PlanningError
-from fleet.geo import bearing_deg
-from fleet.routes import RobotRoute, Stop, Viewpoint
-from fleet.routing_costs import (
+from coglance.fleet.geo import bearing_deg
+from coglance.fleet.routes import RobotRoute, Stop, Viewpoint
+from coglance.fleet.routing_costs import (
     COST_SCALE,
     TIME_SCALE,
     Candidates,
@@ -45,12 +45,12 @@ from fleet.routing_costs import (
     Visit,
     build_matrices,
 )
-from fleet.routing_exact import MAX_ENUMERATED_TASKS, solve_enumerated, solve_exact
-from fleet.routing_ortools import solve_ortools
-from fleet.routing_params import FirstSolution, Metaheuristic, SolveParams, Solver
-from fleet.routing_polish import polish_routes
-from fleet.routing_pyvrp import solve_pyvrp
-from fleet.tasks import Robot, RobotKind, Task
+from coglance.fleet.routing_exact import MAX_ENUMERATED_TASKS, solve_enumerated, solve_exact
+from coglance.fleet.routing_ortools import solve_ortools
+from coglance.fleet.routing_params import FirstSolution, Metaheuristic, SolveParams, Solver
+from coglance.fleet.routing_polish import polish_routes
+from coglance.fleet.routing_pyvrp import solve_pyvrp
+from coglance.fleet.tasks import Robot, RobotKind, Task
 
 __all__ = [
     "REPLAN_PARAMS",

@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coglance.errors import PlanningError
-from fleet.geo import Geofence, Obstacles
-from fleet.paths import PathPlanner, fence_blockers, fence_inclusion
-from fleet.tasks import Robot, RobotKind, Task
-from fleet.viewpoints import GroundView, SightIndex, Sweep, aerial_sweep, ground_viewpoint
+from coglance.fleet.geo import Geofence, Obstacles
+from coglance.fleet.paths import PathPlanner, fence_blockers, fence_inclusion
+from coglance.fleet.tasks import Robot, RobotKind, Task
+from coglance.fleet.viewpoints import GroundView, SightIndex, Sweep, aerial_sweep, ground_viewpoint
 
 __all__ = [
     "BIG",

@@ -18,8 +18,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from coglance.errors import PlanningError
-from fleet.routing_costs import BIG, Matrices
-from fleet.routing_params import SolveParams
+from coglance.fleet.routing_costs import BIG, Matrices
+from coglance.fleet.routing_params import SolveParams
 
 __all__ = [
     "MAX_ENUMERATED_TASKS",

@@ -24,8 +24,8 @@ import numpy as np
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
 from coglance.errors import PlanningError
-from fleet.routing_costs import Matrices
-from fleet.routing_params import SolveParams
+from coglance.fleet.routing_costs import Matrices
+from coglance.fleet.routing_params import SolveParams
 
 __all__ = ["build_model", "solve_ortools"]
 

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fleet.routing_costs import Matrices
+from coglance.fleet.routing_costs import Matrices
 
 __all__ = ["polish_path", "polish_routes"]
 

@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from coglance.errors import PlanningError
-from fleet.routing_costs import BIG, COST_SCALE, DIST_SCALE, Matrices
-from fleet.routing_params import SolveParams
-from fleet.routing_polish import polish_routes
+from coglance.fleet.routing_costs import BIG, COST_SCALE, DIST_SCALE, Matrices
+from coglance.fleet.routing_params import SolveParams
+from coglance.fleet.routing_polish import polish_routes
 
 __all__ = ["solve_pyvrp"]
 

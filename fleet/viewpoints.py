@@ -33,10 +33,10 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from coglance.errors import PlanningError
-from fleet.geo import Geofence, Obstacles, bearing_deg
-from fleet.paths import PathPlanner
-from fleet.routes import Viewpoint
-from fleet.tasks import Robot, RobotKind
+from coglance.fleet.geo import Geofence, Obstacles, bearing_deg
+from coglance.fleet.paths import PathPlanner
+from coglance.fleet.routes import Viewpoint
+from coglance.fleet.tasks import Robot, RobotKind
 
 __all__ = [
     "DroppedViewpoint",

@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 
 from coglance.errors import MissionFileError, PerceptionError
-from mission.spec import MissionSpec
-from perception.types import CameraIntrinsics, CameraPose, Frame, View
+from coglance.mission.spec import MissionSpec
+from coglance.perception.types import CameraIntrinsics, CameraPose, Frame, View
 
 __all__ = ["FolderCamera", "OpenCVCamera", "open_camera"]
 

@@ -22,7 +22,7 @@ import sys
 from collections.abc import Sequence
 
 from coglance.errors import CoGlanceError
-from mission.commands import COMMANDS
+from coglance.mission.commands import COMMANDS
 
 __all__ = ["build_parser", "main"]
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from mission.machine import Machine, Transition
+from coglance.mission.machine import Machine, Transition
 
 __all__ = [
     "FINAL_STATES",

@@ -20,8 +20,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from uq import Abstained, Certified, TwoStage
-from uq.two_stage import SCORE_OBJECTNESS_X_MAX_PROB
+from coglance.uq import Abstained, Certified, TwoStage
+from coglance.uq.two_stage import SCORE_OBJECTNESS_X_MAX_PROB
 
 __all__ = [
     "ArgmaxCertifier",

@@ -17,12 +17,18 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from fleet.drone_types import CameraPose as DroneCameraPose
-from fleet.drone_types import DroneLink, FlightMode, LandedState, MissionProgress, MissionStatus
-from fleet.geo import Geofence
-from fleet.mavlink_mission import AerialMission, ItemRole
-from mission.controller import Abort, Trigger
-from mission.events import EventLog
+from coglance.fleet.drone_types import CameraPose as DroneCameraPose
+from coglance.fleet.drone_types import (
+    DroneLink,
+    FlightMode,
+    LandedState,
+    MissionProgress,
+    MissionStatus,
+)
+from coglance.fleet.geo import Geofence
+from coglance.fleet.mavlink_mission import AerialMission, ItemRole
+from coglance.mission.controller import Abort, Trigger
+from coglance.mission.events import EventLog
 
 __all__ = ["DroneWatch"]
 

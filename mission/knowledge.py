@@ -11,13 +11,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
-from fleet.geo import Geofence
-from fleet.tasks import OcclusionTarget, Request, Task, build_tasks
-from mission.events import EventLog
-from mission.occlusion_map import FusionParams, OcclusionMap
-from mission.pipeline import FrameResult
-from mission.scoring import PlannedOcclusion
-from mission.sightings import SightingLedger
+from coglance.fleet.geo import Geofence
+from coglance.fleet.tasks import OcclusionTarget, Request, Task, build_tasks
+from coglance.mission.events import EventLog
+from coglance.mission.occlusion_map import FusionParams, OcclusionMap
+from coglance.mission.pipeline import FrameResult
+from coglance.mission.scoring import PlannedOcclusion
+from coglance.mission.sightings import SightingLedger
 
 __all__ = ["Knowledge"]
 

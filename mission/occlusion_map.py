@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from shapely.geometry import MultiPolygon, Polygon
 
+from coglance.fleet.geo import Geofence
 from coglance.labels import PlatformLabel
-from fleet.geo import Geofence
-from mission.decisions import Decision
+from coglance.mission.decisions import Decision
 
 __all__ = ["FusionParams", "OcclusionMap", "OcclusionObservation", "OcclusionTrack"]
 

@@ -16,10 +16,10 @@ from typing import Protocol
 
 from shapely.geometry import MultiPolygon, Polygon
 
-from mission.decisions import Certifier
-from mission.occlusion_map import OcclusionObservation
-from mission.sightings import SightingObservation
-from perception.types import Detection, Frame, OcclusionPrediction, View
+from coglance.mission.decisions import Certifier
+from coglance.mission.occlusion_map import OcclusionObservation
+from coglance.mission.sightings import SightingObservation
+from coglance.perception.types import Detection, Frame, OcclusionPrediction, View
 
 __all__ = ["DetectionSource", "FrameResult", "OcclusionSource", "Pipeline"]
 

@@ -14,9 +14,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from fleet.mission_plan import save_mission_plan
-from mission.runner import MissionRunner
-from mission.scoring import FIND_RADIUS_M, RunScore, TruthPerson
+from coglance.fleet.mission_plan import save_mission_plan
+from coglance.mission.runner import MissionRunner
+from coglance.mission.scoring import FIND_RADIUS_M, RunScore, TruthPerson
 
 __all__ = ["LABEL_COLOURS", "summary_data", "write_map", "write_report"]
 

@@ -44,12 +44,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from coglance.errors import CoGlanceError, LinkError, PlanningError, UploadRejected
-from fleet.drone_types import DroneLink, LandedState
-from fleet.geo import LocalFrame
-from fleet.ground import GroundRoute, WaypointKind, ground_route
-from fleet.ground_api import RobotState
-from fleet.ground_link import GroundLink, GroundStatus
-from fleet.mavlink_mission import (
+from coglance.fleet.drone_types import DroneLink, LandedState
+from coglance.fleet.geo import LocalFrame
+from coglance.fleet.ground import GroundRoute, WaypointKind, ground_route
+from coglance.fleet.ground_api import RobotState
+from coglance.fleet.ground_link import GroundLink, GroundStatus
+from coglance.fleet.mavlink_mission import (
     AerialMission,
     EndAction,
     ItemRole,
@@ -59,22 +59,22 @@ from fleet.mavlink_mission import (
     validate_mission,
     viewpoint_key,
 )
-from fleet.routes import RobotRoute
-from fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
-from fleet.routing_costs import Site
-from fleet.routing_params import SolveParams
-from fleet.tasks import Robot, RobotKind, Task, request_task_id
-from mission.clock import MissionClock
-from mission.controller import Abort, Situation, State, Trigger, new_machine
-from mission.drone_watch import DroneWatch
-from mission.events import EventLog
-from mission.knowledge import Knowledge
-from mission.pipeline import FrameResult, Pipeline
-from mission.scoring import PlannedOcclusion
-from mission.sightings import ActiveRequest, RequestStatus
-from mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
-from mission.survey import SURVEY_TASK, SurveyParams, survey_mission
-from perception.types import CameraIntrinsics, CameraPose, Frame, View
+from coglance.fleet.routes import RobotRoute
+from coglance.fleet.routing import Objective, Plan, Problem, RobotProgress, replan, solve
+from coglance.fleet.routing_costs import Site
+from coglance.fleet.routing_params import SolveParams
+from coglance.fleet.tasks import Robot, RobotKind, Task, request_task_id
+from coglance.mission.clock import MissionClock
+from coglance.mission.controller import Abort, Situation, State, Trigger, new_machine
+from coglance.mission.drone_watch import DroneWatch
+from coglance.mission.events import EventLog
+from coglance.mission.knowledge import Knowledge
+from coglance.mission.pipeline import FrameResult, Pipeline
+from coglance.mission.scoring import PlannedOcclusion
+from coglance.mission.sightings import ActiveRequest, RequestStatus
+from coglance.mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
+from coglance.mission.survey import SURVEY_TASK, SurveyParams, survey_mission
+from coglance.perception.types import CameraIntrinsics, CameraPose, Frame, View
 
 __all__ = [
     "AerialCamera",

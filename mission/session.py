@@ -18,17 +18,24 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import CalibrationError, MissionFileError, PerceptionError
+from coglance.fleet.drone import MavsdkDroneLink
+from coglance.fleet.ground_link import GroundLink
 from coglance.labels import PLATFORM_LABELS
-from fleet.drone import MavsdkDroneLink
-from fleet.ground_link import GroundLink
-from mission.cameras import open_camera
-from mission.decisions import ArgmaxCertifier, Certifier, ExactCertifier, TwoStageCertifier
-from mission.events import EventLog
-from mission.pipeline import Pipeline
-from mission.report import write_report
-from mission.runner import MissionClock, MissionRunner, RunParams, RunSummary, planned_occlusions
-from mission.scoring import RunScore, score_run
-from mission.spec import MissionSpec, UqLevels
+from coglance.mission.cameras import open_camera
+from coglance.mission.controller import State
+from coglance.mission.decisions import ArgmaxCertifier, Certifier, ExactCertifier, TwoStageCertifier
+from coglance.mission.events import EventLog
+from coglance.mission.pipeline import Pipeline
+from coglance.mission.report import write_report
+from coglance.mission.runner import (
+    MissionClock,
+    MissionRunner,
+    RunParams,
+    RunSummary,
+    planned_occlusions,
+)
+from coglance.mission.scoring import RunScore, score_run
+from coglance.mission.spec import MissionSpec, UqLevels
 
 __all__ = ["RunOptions", "RunResult", "System", "run_mission"]
 
@@ -63,13 +70,31 @@ class RunOptions:
     live: bool = True
     threads: int = 2
 
+    def __post_init__(self) -> None:
+        for name in ("run_dir", "runs_root", "camera_intrinsics"):  # a str is a path too
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, Path):
+                object.__setattr__(self, name, Path(value))
 
-@dataclass(kw_only=True)
+
+@dataclass(frozen=True, kw_only=True)
 class RunResult:
+    """What a run gave: its directory, the runner's typed summary, the score against the
+    simulated world's truth (``None`` on real robots) and ``summary.json``'s data."""
+
     run_dir: Path
     summary: RunSummary
     data: dict[str, Any]
     score: RunScore | None
+
+    @property
+    def final_state(self) -> State:
+        """``State.COMPLETE`` or ``State.ABORT``."""
+        return self.summary.final_state
+
+    @property
+    def reason(self) -> str:
+        return self.summary.reason
 
 
 def _check_levels(levels: UqLevels, model: Any, task: str, path: Path) -> None:
@@ -87,7 +112,7 @@ def _check_levels(levels: UqLevels, model: Any, task: str, path: Path) -> None:
 def _models(spec: MissionSpec) -> tuple[Path, Path, Path, Path]:
     """(occlusion.onnx, detector.onnx, allocation.json, detection.json)."""
     try:
-        from perception.weights import default_paths
+        from coglance.perception.weights import default_paths
     except ImportError as exc:  # pragma: no cover - shipped with the package
         raise PerceptionError("perception.weights is missing from this installation") from exc
     need_default = None in (
@@ -109,8 +134,8 @@ def build_pipeline(
     spec: MissionSpec, system: System, *, sim: Any = None, threads: int = 2
 ) -> Pipeline:
     """The models and certifiers of one system."""
-    import uq
-    from perception.runtime import OcclusionSegmenter, PersonDetector
+    from coglance import uq
+    from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
 
     occ_path, det_path, alloc_path, det_cal_path = _models(spec)
     detector = PersonDetector(det_path, threads=threads)
@@ -125,7 +150,7 @@ def build_pipeline(
                 "the Expert system uses the simulated world's ground truth; it runs only on "
                 "the embedded simulation (no --drone/--ground URL)"
             )
-        from mission.sim_wiring import TruthOcclusions
+        from coglance.mission.sim_wiring import TruthOcclusions
 
         return Pipeline(
             occlusions=TruthOcclusions(sim.cameras),
@@ -171,7 +196,7 @@ async def _run(
     sim_camera = not use_sim_drone and opts.camera == "sim"
     speedup = opts.speedup if opts.speedup is not None else (20.0 if use_sim_drone else 1.0)
     if use_sim_drone or use_sim_ground or sim_camera:
-        from mission.sim_wiring import start_embedded
+        from coglance.mission.sim_wiring import start_embedded
 
         sim = start_embedded(
             spec, speedup=speedup, drone=bool(use_sim_drone), ground=bool(use_sim_ground)
@@ -182,7 +207,7 @@ async def _run(
         if use_sim_drone:
             camera = sim.aerial_camera
         elif sim_camera:
-            from mission.sim_wiring import TelemetryAerialCamera
+            from coglance.mission.sim_wiring import TelemetryAerialCamera
 
             camera = TelemetryAerialCamera(sim.cameras)
         else:
@@ -231,7 +256,7 @@ async def _run(
         score = None
         people: list[Any] = []
         if sim is not None:
-            from mission.sim_wiring import world_truth
+            from coglance.mission.sim_wiring import world_truth
 
             occ, people, others = world_truth(sim.world)
             score = score_run(

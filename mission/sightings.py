@@ -34,7 +34,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from mission.decisions import Decision
+from coglance.mission.decisions import Decision
 
 __all__ = [
     "ActiveRequest",

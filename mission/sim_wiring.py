@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from coglance.errors import CoGlanceError, SimulationError
+from coglance.fleet.ground_agent import CameraIntrinsics as AgentIntrinsics
 from coglance.labels import PLATFORM_LABELS
-from fleet.ground_agent import CameraIntrinsics as AgentIntrinsics
-from mission.scoring import TruthObject, TruthOcclusion, TruthPerson
-from mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
-from perception.georef import georeference_detection, georeference_occlusion
-from perception.types import (
+from coglance.mission.scoring import TruthObject, TruthOcclusion, TruthPerson
+from coglance.mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec
+from coglance.perception.georef import georeference_detection, georeference_occlusion
+from coglance.perception.types import (
     CameraIntrinsics,
     CameraPose,
     Detection,
@@ -36,13 +36,13 @@ from perception.types import (
     PixelBox,
     View,
 )
-from sim.appearance import FrameLook
-from sim.camera import aerial_camera, ground_camera
-from sim.layout import seeded_world
-from sim.px4 import SimulatedPX4
-from sim.quadruped import GroundPose, QuadrupedParams, SimAgent
-from sim.truth import FrameTruth, OccluderView, observe
-from sim.world import World
+from coglance.sim.appearance import FrameLook
+from coglance.sim.camera import aerial_camera, ground_camera
+from coglance.sim.layout import seeded_world
+from coglance.sim.px4 import SimulatedPX4
+from coglance.sim.quadruped import GroundPose, QuadrupedParams, SimAgent
+from coglance.sim.truth import FrameTruth, OccluderView, observe
+from coglance.sim.world import World
 
 __all__ = [
     "EmbeddedSim",

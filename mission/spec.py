@@ -22,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import MissionFileError
-from fleet.geo import Geofence, LocalFrame, Obstacles
-from fleet.geofiles import load_geofence, load_obstacles
+from coglance.fleet.geo import Geofence, LocalFrame, Obstacles
+from coglance.fleet.geofiles import load_geofence, load_obstacles
+from coglance.world import Scenario, WorldSpec
 
 __all__ = [
     "MISSION_FILE",
@@ -52,13 +53,6 @@ SIM_LINK = "sim"
 class RobotKind(enum.Enum):
     AERIAL = "aerial"
     GROUND = "ground"
-
-
-class Scenario(enum.Enum):
-    """The simulated world's scenario type (the paper's two outdoor sites)."""
-
-    CONSTRUCTION = "construction"
-    BRUSH = "brush"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -140,20 +134,6 @@ class ModelSpec:
 
     occlusion: Path | None
     detector: Path | None
-
-
-@dataclass(frozen=True, kw_only=True)
-class WorldSpec:
-    """The simulated world used when a robot's link is ``"sim"``.
-
-    ``density`` multiplies the scenario's object counts (1.0 = its defaults);
-    ``people_per_ha`` overrides its expected number of people per hectare.
-    """
-
-    scenario: Scenario
-    seed: int
-    density: float = 1.0
-    people_per_ha: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True)

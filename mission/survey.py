@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from coglance.errors import PlanningError
-from fleet.geo import Geofence, LocalFrame
-from fleet.mavlink_mission import (
+from coglance.fleet.geo import Geofence, LocalFrame
+from coglance.fleet.mavlink_mission import (
     AerialMission,
     ItemRole,
     MavCmd,

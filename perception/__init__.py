@@ -2,7 +2,9 @@
 
 What the mission controller uses (no PyTorch needed at run time)::
 
-    from perception import Frame, CameraPose, CameraIntrinsics, OcclusionSegmenter, PersonDetector
+    from coglance.perception import (
+        CameraIntrinsics, CameraPose, Frame, OcclusionSegmenter, PersonDetector,
+    )
 
     seg = OcclusionSegmenter("occlusion.onnx", threads=2)
     det = PersonDetector("detector.onnx", threads=2)
@@ -20,9 +22,9 @@ Layout: :mod:`perception.types` (data types), :mod:`perception.georef` (pixels â
 :mod:`perception.export`.
 """
 
-from perception.georef import Camera
-from perception.runtime import OcclusionSegmenter, PersonDetector
-from perception.types import (
+from coglance.perception.georef import Camera
+from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
+from coglance.perception.types import (
     CameraIntrinsics,
     CameraPose,
     Detection,

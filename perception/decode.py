@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.letterbox import Letterbox
-from perception.types import Detection, OcclusionPrediction, PixelBox
+from coglance.perception.letterbox import Letterbox
+from coglance.perception.types import Detection, OcclusionPrediction, PixelBox
 
 __all__ = [
     "RawPredictions",

@@ -49,9 +49,9 @@ from typing import Any
 
 import numpy as np
 
-from perception.data.samples import Sample, Task
-from perception.decode import RawPredictions, box_iou, mask_iou
-from perception.types import View
+from coglance.perception.data.samples import Sample, Task
+from coglance.perception.decode import RawPredictions, box_iou, mask_iou
+from coglance.perception.types import View
 
 __all__ = [
     "NO_TRUE_CLASS",

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from coglance.errors import PerceptionError
-from perception.model_card import ONNX_METADATA_KEY
-from perception.models.centernet import OUTPUT_NAMES, InferenceHead
-from perception.training.checkpoint import load_network
+from coglance.perception.model_card import ONNX_METADATA_KEY
+from coglance.perception.models.centernet import OUTPUT_NAMES, InferenceHead
+from coglance.perception.training.checkpoint import load_network
 
 __all__ = ["ExportReport", "export_onnx"]
 

@@ -42,7 +42,7 @@ from shapely.geometry.base import BaseGeometry
 
 from coglance.errors import PerceptionError
 from coglance.labels import PlatformLabel
-from perception.types import (
+from coglance.perception.types import (
     CameraIntrinsics,
     CameraPose,
     Detection,

@@ -15,7 +15,7 @@ from typing import Any
 
 from coglance.errors import PerceptionError
 from coglance.labels import PLATFORM_LABELS
-from perception.data.samples import Task
+from coglance.perception.data.samples import Task
 
 __all__ = ["CARD_FORMAT", "ONNX_METADATA_KEY", "ModelCard"]
 

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from coglance.errors import PerceptionError
-from perception.data.samples import Task
-from perception.decode import RawPredictions
+from coglance.perception.data.samples import Task
+from coglance.perception.decode import RawPredictions
 
 __all__ = ["LoadedModel", "load_model", "parse_class_map"]
 
@@ -62,8 +62,8 @@ def load_model(
     """Open a ``.pt`` checkpoint or an ``.onnx`` model."""
     path = Path(path)
     if path.suffix == ".pt":
-        from perception.training.checkpoint import load_network
-        from perception.training.torch_predict import TorchPredictor
+        from coglance.perception.training.checkpoint import load_network
+        from coglance.perception.training.torch_predict import TorchPredictor
 
         net, card = load_network(path)
         pred = TorchPredictor(net.to(device), card, device=device)
@@ -76,7 +76,7 @@ def load_model(
             _run=lambda im, t, m: pred.predict_raw([im], threshold=t, max_det=m)[0],
         )
     if path.suffix == ".onnx":
-        from perception.runtime import CentreNetBackend, open_backend
+        from coglance.perception.runtime import CentreNetBackend, open_backend
 
         backend, default = open_backend(path, threads=threads, class_map=class_map)
         return LoadedModel(

@@ -28,13 +28,18 @@ import numpy as np
 
 from coglance.errors import CoGlanceError, PerceptionError
 from coglance.labels import PLATFORM_LABELS
-from perception.data.samples import Task
-from perception.decode import RawPredictions, decode_centrenet, to_detections, to_occlusions
-from perception.georef import COVER_HEIGHT_M, Camera, locate_detection, locate_occlusion
-from perception.letterbox import letterbox, to_input_tensor
-from perception.model_card import ONNX_METADATA_KEY, ModelCard
-from perception.types import Detection, Frame, OcclusionPrediction
-from perception.yolo_backend import UltralyticsBackend, is_ultralytics
+from coglance.perception.data.samples import Task
+from coglance.perception.decode import (
+    RawPredictions,
+    decode_centrenet,
+    to_detections,
+    to_occlusions,
+)
+from coglance.perception.georef import COVER_HEIGHT_M, Camera, locate_detection, locate_occlusion
+from coglance.perception.letterbox import letterbox, to_input_tensor
+from coglance.perception.model_card import ONNX_METADATA_KEY, ModelCard
+from coglance.perception.types import Detection, Frame, OcclusionPrediction
+from coglance.perception.yolo_backend import UltralyticsBackend, is_ultralytics
 
 __all__ = [
     "Backend",

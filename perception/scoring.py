@@ -10,10 +10,10 @@ import numpy as np
 from tqdm import tqdm
 
 from coglance.errors import PerceptionError
-from perception.data.discover import open_dataset
-from perception.data.samples import Task
-from perception.evaluation import DetectionEvaluator, OcclusionEvaluator, make_evaluator
-from perception.predictors import LoadedModel
+from coglance.perception.data.discover import open_dataset
+from coglance.perception.data.samples import Task
+from coglance.perception.evaluation import DetectionEvaluator, OcclusionEvaluator, make_evaluator
+from coglance.perception.predictors import LoadedModel
 
 __all__ = ["Scored", "score_model", "write_scores_npz"]
 

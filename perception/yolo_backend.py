@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 
 from coglance.errors import PerceptionError
-from perception.data.samples import Task
-from perception.decode import RawPredictions, box_iou, nms
-from perception.letterbox import letterbox, to_input_tensor
+from coglance.perception.data.samples import Task
+from coglance.perception.decode import RawPredictions, box_iou, nms
+from coglance.perception.letterbox import letterbox, to_input_tensor
 
 __all__ = ["UltralyticsBackend", "UltralyticsInfo", "is_ultralytics", "read_ultralytics_info"]
 

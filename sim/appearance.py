@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mission.spec import Scenario
-from sim.textures import VARIANTS, Ground
+from coglance.sim.textures import VARIANTS, Ground
+from coglance.world import Scenario
 
 __all__ = ["FrameLook", "SceneLook"]
 

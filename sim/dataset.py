@@ -44,16 +44,22 @@ from shapely.affinity import rotate
 from shapely.geometry import Point, box
 
 from coglance.errors import SimulationError
+from coglance.fleet.geo import Geofence
 from coglance.labels import PLATFORM_LABELS
-from fleet.geo import Geofence
-from mission.spec import Scenario
-from sim.appearance import FrameLook, SceneLook
-from sim.camera import Camera, aerial_camera, ground_camera
-from sim.formats import CocoBuilder, join_pieces, mask_polygons, yolo_box_line, yolo_polygon_line
-from sim.layout import seeded_world
-from sim.scene_render import Rendered, shared_renderer
-from sim.truth import FrameTruth, OccluderView, frame_truth
-from sim.world import World
+from coglance.sim.appearance import FrameLook, SceneLook
+from coglance.sim.camera import Camera, aerial_camera, ground_camera
+from coglance.sim.formats import (
+    CocoBuilder,
+    join_pieces,
+    mask_polygons,
+    yolo_box_line,
+    yolo_polygon_line,
+)
+from coglance.sim.layout import seeded_world
+from coglance.sim.scene_render import Rendered, shared_renderer
+from coglance.sim.truth import FrameTruth, OccluderView, frame_truth
+from coglance.sim.world import World
+from coglance.world import Scenario
 
 __all__ = [
     "DETECT_CLASSES",

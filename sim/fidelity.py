@@ -498,8 +498,8 @@ class _Session:
         through the project's protocol client over ``mavlink_direct``."""
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        from fleet.mavlink_mission import MissionItem
-        from fleet.mission_transfer import TransferOutcome, Uploader
+        from coglance.fleet.mavlink_mission import MissionItem
+        from coglance.fleet.mission_transfer import TransferOutcome, Uploader
 
         sysid = self.seen.system_id or 1
         wire = [MissionItem.from_wire(it) for it in self.numbered(items)]
@@ -772,7 +772,7 @@ def side_by_side(
     """Run :func:`observe` against the PX4 at ``px4_url`` (running ``speed`` times real
     time, booted at ``home``: latitude, longitude, altitude AMSL), then against a
     simulated vehicle started here at the same home and speed, and compare."""
-    from sim.px4 import SimulatedPX4
+    from coglance.sim.px4 import SimulatedPX4
 
     origin = (home[0], home[1])
     px4 = asyncio.run(observe(px4_url, speed=speed, name="px4", origin=origin))

@@ -43,7 +43,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from coglance.labels import PlatformLabel
-from sim.parts import Part, Role
+from coglance.sim.parts import Part, Role
 
 __all__ = [
     "COVER_MIN_M",

@@ -21,10 +21,9 @@ from shapely.affinity import scale
 from shapely.geometry import Point, Polygon
 
 from coglance.errors import SimulationError
-from fleet.geo import Geofence, Obstacles
-from mission.spec import MissionSpec, Scenario
-from sim.labels import Rule
-from sim.objects import (
+from coglance.fleet.geo import Geofence, Obstacles
+from coglance.sim.labels import Rule
+from coglance.sim.objects import (
     Clothing,
     DistractorKind,
     OccluderKind,
@@ -36,8 +35,9 @@ from sim.objects import (
     person,
     structure,
 )
-from sim.parts import Part, Role
-from sim.world import GENERATED_PREFIX, Distractor, Occluder, Person, World
+from coglance.sim.parts import Part, Role
+from coglance.sim.world import GENERATED_PREFIX, Distractor, Occluder, Person, World
+from coglance.world import Scenario, WorldSource
 
 __all__ = ["GAP_M", "RECIPES", "Recipe", "generate_world", "seeded_world"]
 
@@ -514,7 +514,7 @@ def _count(rng: np.random.Generator, per_ha: float, area_ha: float, density: flo
 
 
 def seeded_world(
-    mission: MissionSpec | None = None,
+    mission: WorldSource | None = None,
     *,
     fence: Geofence | None = None,
     scenario: Scenario | None = None,

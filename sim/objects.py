@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from shapely.geometry import Polygon
 
-from sim.parts import Part, Role, Shape, Surface
+from coglance.sim.parts import Part, Role, Shape, Surface
 
 __all__ = [
     "Clothing",

@@ -20,8 +20,14 @@ import numpy as np
 
 from coglance.errors import SimulationError
 from coglance.labels import PLATFORM_LABELS
-from sim.dataset import DETECT_CLASSES, DatasetConfig, mask_pieces, plan_scenes, scene_frames
-from sim.formats import join_pieces
+from coglance.sim.dataset import (
+    DETECT_CLASSES,
+    DatasetConfig,
+    mask_pieces,
+    plan_scenes,
+    scene_frames,
+)
+from coglance.sim.formats import join_pieces
 
 __all__ = ["LABEL_COLORS", "Tile", "dataset_sheet", "draw_tile", "render_sheet", "sheet"]
 

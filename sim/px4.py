@@ -42,11 +42,17 @@ from shapely.geometry import Point
 from shapely.ops import nearest_points
 
 from coglance.errors import SimulationError
-from fleet.geo import LocalFrame
-from sim.px4_dynamics import Battery
-from sim.px4_mission import FENCE, MISSION, RALLY, MissionManager, ProtocolTiming
-from sim.px4_navigator import GeofenceAction, LandedState, MissionState, Navigator, Px4Params
-from sim.px4_wire import CAPABILITIES, MissionCurrent, Px4Mode, mavlink, new_codec
+from coglance.fleet.geo import LocalFrame
+from coglance.sim.px4_dynamics import Battery
+from coglance.sim.px4_mission import FENCE, MISSION, RALLY, MissionManager, ProtocolTiming
+from coglance.sim.px4_navigator import (
+    GeofenceAction,
+    LandedState,
+    MissionState,
+    Navigator,
+    Px4Params,
+)
+from coglance.sim.px4_wire import CAPABILITIES, MissionCurrent, Px4Mode, mavlink, new_codec
 
 __all__ = [
     "GeofenceAction",

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fleet.geo import Geofence, LocalFrame
-from sim.px4_mission import WireItem
+from coglance.fleet.geo import Geofence, LocalFrame
+from coglance.sim.px4_mission import WireItem
 
 __all__ = ["FLIES_TO", "SUPPORTED", "Verdict", "check_mission"]
 

@@ -42,7 +42,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from sim.px4_wire import MissionAck, MissionCount, mavlink
+from coglance.sim.px4_wire import MissionAck, MissionCount, mavlink
 
 __all__ = [
     "MAX_COUNT",

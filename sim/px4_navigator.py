@@ -47,11 +47,11 @@ from dataclasses import dataclass, field
 
 from shapely.geometry import Polygon
 
-from fleet.geo import Circle, Geofence, LocalFrame, bearing_deg
-from sim.px4_dynamics import Battery, Limits, PointMass, wrap180
-from sim.px4_feasibility import check_mission
-from sim.px4_mission import FENCE, MISSION, WireItem
-from sim.px4_wire import Px4Mode, mavlink
+from coglance.fleet.geo import Circle, Geofence, LocalFrame, bearing_deg
+from coglance.sim.px4_dynamics import Battery, Limits, PointMass, wrap180
+from coglance.sim.px4_feasibility import check_mission
+from coglance.sim.px4_mission import FENCE, MISSION, WireItem
+from coglance.sim.px4_wire import Px4Mode, mavlink
 
 __all__ = ["GeofenceAction", "LandedState", "MissionState", "Navigator", "Px4Params"]
 

@@ -33,17 +33,17 @@ from typing import Any, Protocol
 import numpy as np
 
 from coglance.errors import SimulationError
-from fleet.geo import LocalFrame, bearing_deg
-from fleet.ground import GroundRoute
-from fleet.ground_agent import (
+from coglance.fleet.geo import LocalFrame, bearing_deg
+from coglance.fleet.ground import GroundRoute
+from coglance.fleet.ground_agent import (
     BackendStatus,
     CameraFrame,
     CameraIntrinsics,
     NoCameraError,
     create_app,
 )
-from fleet.ground_api import RobotState
-from fleet.ground_server import AgentServer, new_token
+from coglance.fleet.ground_api import RobotState
+from coglance.fleet.ground_server import AgentServer, new_token
 
 __all__ = [
     "CameraSource",

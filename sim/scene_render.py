@@ -33,11 +33,11 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
 from coglance.errors import SimulationError
-from sim.appearance import FrameLook, SceneLook
-from sim.camera import Camera
-from sim.parts import Mesh, Part, Role, Surface
-from sim.textures import VARIANTS, TextureKey, write_bank
-from sim.world import World
+from coglance.sim.appearance import FrameLook, SceneLook
+from coglance.sim.camera import Camera
+from coglance.sim.parts import Mesh, Part, Role, Surface
+from coglance.sim.textures import VARIANTS, TextureKey, write_bank
+from coglance.sim.world import World
 
 __all__ = ["Rendered", "SceneRenderer", "render", "shared_renderer"]
 

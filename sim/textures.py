@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.parts import Surface
+from coglance.sim.parts import Surface
 
 __all__ = ["VARIANTS", "Ground", "TextureKey", "texture_bank", "write_bank"]
 

@@ -18,10 +18,10 @@ import numpy as np
 from scipy import ndimage
 
 from coglance.labels import PlatformLabel
-from sim.appearance import FrameLook
-from sim.camera import Camera
-from sim.scene_render import Rendered, render
-from sim.world import Distractor, Occluder, Person, World
+from coglance.sim.appearance import FrameLook
+from coglance.sim.camera import Camera
+from coglance.sim.scene_render import Rendered, render
+from coglance.sim.world import Distractor, Occluder, Person, World
 
 __all__ = ["FrameTruth", "OccluderView", "TargetView", "frame_truth", "observe"]
 

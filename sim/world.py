@@ -24,12 +24,12 @@ from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from coglance.errors import SimulationError
+from coglance.fleet.geo import Geofence, Obstacle, Obstacles
 from coglance.labels import PlatformLabel
-from fleet.geo import Geofence, Obstacle, Obstacles
-from mission.spec import Scenario
-from sim.labels import classify
-from sim.objects import Clothing, DistractorKind, OccluderKind, Placement, Posture
-from sim.parts import Part, Role
+from coglance.sim.labels import classify
+from coglance.sim.objects import Clothing, DistractorKind, OccluderKind, Placement, Posture
+from coglance.sim.parts import Part, Role
+from coglance.world import Scenario
 
 __all__ = [
     "GENERATED_PREFIX",

@@ -21,9 +21,9 @@ from typing import Any
 
 import pytest
 
-from fleet.drone import LinkOptions, MavsdkDroneLink
-from sim.px4 import SimulatedPX4
-from sim.px4_sitl import Px4Sitl, script_from_env
+from coglance.fleet.drone import LinkOptions, MavsdkDroneLink
+from coglance.sim.px4 import SimulatedPX4
+from coglance.sim.px4_sitl import Px4Sitl, script_from_env
 from tests.fleet.sweep_routes import FRAME
 
 __all__ = ["PX4_MISSING", "PX4_SPEED", "VEHICLES", "Vehicle", "px4_script", "vehicle"]

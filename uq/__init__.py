@@ -10,7 +10,7 @@ calibrations as JSON, :mod:`uq.evaluation` and :mod:`uq.report` check and report
 
 Typical use by the mission controller::
 
-    from uq import load
+    from coglance.uq import load
     model = load("calibration/allocation.json", class_names=["ground", "either", "both"])
     outcome = model.certify(softmax_vector)       # Certified | Abstained
     outcomes = model.certify(softmax_batch)       # list, one per row
@@ -18,11 +18,11 @@ Typical use by the mission controller::
 
 from __future__ import annotations
 
-from uq.artifact import ArtifactError, load, save
-from uq.conformal import ConformalCalibration, calibrate_conformal, conformal_quantile
-from uq.evaluation import Evaluation, evaluate
-from uq.risk import RiskCalibration, calibrate_risk, clopper_pearson_upper
-from uq.two_stage import (
+from coglance.uq.artifact import ArtifactError, load, save
+from coglance.uq.conformal import ConformalCalibration, calibrate_conformal, conformal_quantile
+from coglance.uq.evaluation import Evaluation, evaluate
+from coglance.uq.risk import RiskCalibration, calibrate_risk, clopper_pearson_upper
+from coglance.uq.two_stage import (
     Abstained,
     Certification,
     CertificationBatch,

@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 
 from coglance.errors import CalibrationError
-from uq.conformal import ConformalCalibration
-from uq.risk import RiskCalibration, RiskCurve
-from uq.two_stage import HASH_SCHEME, SCORE_MAX_PROB, SCORES, TwoStage
+from coglance.uq.conformal import ConformalCalibration
+from coglance.uq.risk import RiskCalibration, RiskCurve
+from coglance.uq.two_stage import HASH_SCHEME, SCORE_MAX_PROB, SCORES, TwoStage
 
 __all__ = [
     "FORMAT",

@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coglance.errors import CalibrationError
-from uq.inputs import check_labels, check_level, check_probs
+from coglance.uq.inputs import check_labels, check_level, check_probs
 
 __all__ = [
     "ConformalCalibration",

@@ -13,8 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from uq.inputs import NO_CLASS, check_correct, check_labels, check_no_class_incorrect, check_probs
-from uq.two_stage import TwoStage
+from coglance.uq.inputs import (
+    NO_CLASS,
+    check_correct,
+    check_labels,
+    check_no_class_incorrect,
+    check_probs,
+)
+from coglance.uq.two_stage import TwoStage
 
 __all__ = ["ClassBreakdown", "Evaluation", "evaluate"]
 

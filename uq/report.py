@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from coglance.errors import CalibrationError
-from uq.evaluation import Evaluation
-from uq.two_stage import TwoStage
+from coglance.uq.evaluation import Evaluation
+from coglance.uq.two_stage import TwoStage
 
 __all__ = ["markdown_report", "risk_figure", "write_report"]
 

@@ -33,7 +33,7 @@ import numpy.typing as npt
 from scipy import special
 
 from coglance.errors import CalibrationError
-from uq.inputs import check_confidences, check_correct, check_level
+from coglance.uq.inputs import check_confidences, check_correct, check_level
 
 __all__ = [
     "DEFAULT_GRID_STEP",

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coglance.errors import CalibrationError
-from uq.inputs import (
+from coglance.uq.inputs import (
     check_class_names,
     check_confidences,
     check_correct,

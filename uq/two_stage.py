@@ -29,8 +29,8 @@ import numpy as np
 import numpy.typing as npt
 
 from coglance.errors import CalibrationError
-from uq.conformal import ConformalCalibration, calibrate_conformal
-from uq.inputs import (
+from coglance.uq.conformal import ConformalCalibration, calibrate_conformal
+from coglance.uq.inputs import (
     NO_CLASS,
     check_class_names,
     check_confidences,
@@ -40,7 +40,7 @@ from uq.inputs import (
     check_no_class_incorrect,
     check_probs,
 )
-from uq.risk import DEFAULT_MIN_SUPPORT, GridSpec, RiskCalibration, calibrate_risk
+from coglance.uq.risk import DEFAULT_MIN_SUPPORT, GridSpec, RiskCalibration, calibrate_risk
 
 __all__ = [
     "HASH_SCHEME",

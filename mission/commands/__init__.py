@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mission.commands import (
+from coglance.mission.commands import (
     calibrate,
     compare,
     distill_report,
@@ -14,7 +14,7 @@ from mission.commands import (
     train,
     validate,
 )
-from mission.commands import eval as eval_command
+from coglance.mission.commands import eval as eval_command
 
 __all__ = ["COMMANDS"]
 

@@ -31,8 +31,8 @@ log = logging.getLogger("coglance.distill")
 
 
 def _config(data: Path) -> Any | None:
-    from mission.spec import Scenario
-    from sim.dataset import DatasetConfig
+    from coglance.mission.spec import Scenario
+    from coglance.sim.dataset import DatasetConfig
 
     p = data / "summary.json"
     if not p.is_file():
@@ -69,8 +69,8 @@ def _record(split: str, name: str, h: int, w: int, objects: list[dict[str, Any]]
 def _rendered(
     data: Path, cfg: Any, wanted: Mapping[str, set[str]], progress: bool
 ) -> Iterator[dict[str, Any]]:
-    from perception.teacher.truth_objects import object_record
-    from sim.dataset import plan_scenes, scene_frames
+    from coglance.perception.teacher.truth_objects import object_record
+    from coglance.sim.dataset import plan_scenes, scene_frames
 
     jobs = [
         j
@@ -115,7 +115,7 @@ def _rendered(
 
 
 def _from_meta(data: Path, wanted: Mapping[str, set[str]]) -> Iterator[dict[str, Any]]:
-    from perception.teacher.truth_objects import object_record
+    from coglance.perception.teacher.truth_objects import object_record
 
     for split, names in wanted.items():
         for name in sorted(names):

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register", "run"]
 
@@ -108,7 +108,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _summary(model: Any, evaluation: Any, artifact: Path, report: Path | None) -> dict[str, Any]:
-    from uq.artifact import to_dict
+    from coglance.uq.artifact import to_dict
 
     d = to_dict(model)
     s1 = {k: v for k, v in d["stage1"].items() if k != "curve"}
@@ -183,11 +183,11 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from coglance.errors import CalibrationError
-    from uq.artifact import save
-    from uq.evaluation import evaluate
-    from uq.risk import DEFAULT_MIN_SUPPORT, default_grid
-    from uq.scores import load_scores, split_scores
-    from uq.two_stage import calibrate
+    from coglance.uq.artifact import save
+    from coglance.uq.evaluation import evaluate
+    from coglance.uq.risk import DEFAULT_MIN_SUPPORT, default_grid
+    from coglance.uq.scores import load_scores, split_scores
+    from coglance.uq.two_stage import calibrate
 
     names = None
     if args.class_names is not None:
@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
         evaluation = evaluate(model, test.probs, test.labels, test.correct, test.objectness)
     report = None
     if args.report is not None:
-        from uq.report import write_report
+        from coglance.uq.report import write_report
 
         report, _ = write_report(
             model, args.report, evaluation=evaluation, title=f"Calibration of {args.scores.name}"

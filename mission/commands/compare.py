@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from mission.commands._output import emit
-from mission.commands.run import add_run_options, params_from
+from coglance.mission.commands._output import emit
+from coglance.mission.commands.run import add_run_options, params_from
 
 __all__ = ["register"]
 
@@ -37,9 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     import datetime as dt
 
-    from mission.live import LiveView
-    from mission.session import RunOptions, System, run_mission
-    from mission.spec import load_mission
+    from coglance.mission.live import LiveView
+    from coglance.mission.session import RunOptions, System, run_mission
+    from coglance.mission.spec import load_mission
 
     spec = load_mission(args.mission_dir)
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")

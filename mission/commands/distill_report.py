@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register"]
 
@@ -97,8 +97,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def _teachers(names: str, settings_file: Path | None) -> tuple[Any, ...]:
     from coglance.errors import PerceptionError
-    from perception.teacher.presets import PRESETS
-    from perception.teacher.simulated import NoiseSettings
+    from coglance.perception.teacher.presets import PRESETS
+    from coglance.perception.teacher.simulated import NoiseSettings
 
     known = dict(PRESETS)
     if settings_file is not None:
@@ -121,8 +121,8 @@ def _teachers(names: str, settings_file: Path | None) -> tuple[Any, ...]:
 
 def _truth(args: argparse.Namespace, wanted: dict[str, list[str]], progress: bool):
     """The truth-objects lookup and how it was made (cached in REPORT_DIR)."""
-    from mission.commands._distill_truth import truth_records
-    from perception.teacher.truth_objects import read_truth_objects, write_truth_objects
+    from coglance.mission.commands._distill_truth import truth_records
+    from coglance.perception.teacher.truth_objects import read_truth_objects, write_truth_objects
 
     if args.truth_objects is not None:
         recs = read_truth_objects(args.truth_objects)
@@ -170,18 +170,18 @@ def _command(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mission.commands.train import passive_openmp
+    from coglance.mission.commands.train import passive_openmp
 
     passive_openmp()
-    from perception.data.discover import open_dataset
-    from perception.data.samples import Task
-    from perception.teacher.distill import (
+    from coglance.perception.data.discover import open_dataset
+    from coglance.perception.data.samples import Task
+    from coglance.perception.teacher.distill import (
         DistillConfig,
         fit_teachers,
         run_distillation,
         train_images_of,
     )
-    from perception.teacher.distill_markdown import render_markdown
+    from coglance.perception.teacher.distill_markdown import render_markdown
 
     progress = not args.no_progress and not args.json
     args.out = args.out.resolve()

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register"]
 
@@ -99,11 +99,11 @@ def _text(r: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mission.commands.train import passive_openmp
+    from coglance.mission.commands.train import passive_openmp
 
     passive_openmp()
-    from perception.predictors import load_model, parse_class_map
-    from perception.scoring import score_model, write_scores_npz
+    from coglance.perception.predictors import load_model, parse_class_map
+    from coglance.perception.scoring import score_model, write_scores_npz
 
     model = load_model(
         args.model,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register"]
 
@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from perception.export import export_onnx
+    from coglance.perception.export import export_onnx
 
     rep = export_onnx(args.model, args.onnx, tolerance=args.tolerance)
     data = {

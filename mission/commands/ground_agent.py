@@ -86,11 +86,16 @@ def _lat_lon(text: str) -> tuple[float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fleet.geo import LocalFrame
-    from fleet.ground_agent import create_app
-    from fleet.ground_server import check_listen_address, parse_listen, read_token_file, serve
-    from mission.spec import GroundRobotSpec, load_mission
-    from sim.quadruped import QuadrupedParams, SimQuadruped
+    from coglance.fleet.geo import LocalFrame
+    from coglance.fleet.ground_agent import create_app
+    from coglance.fleet.ground_server import (
+        check_listen_address,
+        parse_listen,
+        read_token_file,
+        serve,
+    )
+    from coglance.mission.spec import GroundRobotSpec, load_mission
+    from coglance.sim.quadruped import QuadrupedParams, SimQuadruped
 
     host, port = parse_listen(args.listen)
     token = None if args.token_file is None else read_token_file(args.token_file)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register"]
 
@@ -83,16 +83,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def params_from(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    from mission.runner import RunParams
+    from coglance.mission.runner import RunParams
 
     return RunParams(max_mission_s=args.max_mission_s, seed=args.seed)
 
 
 def run(args: argparse.Namespace) -> int:
     from coglance.errors import MissionFileError
-    from mission.live import LiveView
-    from mission.session import RunOptions, System, run_mission
-    from mission.spec import load_mission
+    from coglance.mission.live import LiveView
+    from coglance.mission.session import RunOptions, System, run_mission
+    from coglance.mission.spec import load_mission
 
     spec = load_mission(args.mission_dir)
     token = None

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from mission.commands import (
+from coglance.mission.commands import (
     sim_dataset,
     sim_drone,
     sim_fidelity,

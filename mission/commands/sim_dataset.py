@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import SimulationError
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["parse_size", "register"]
 
@@ -71,8 +71,8 @@ def add_scene_options(p: argparse.ArgumentParser, *, frames_default: int | None)
 
 
 def config_from(args: argparse.Namespace) -> Any:
-    from mission.spec import Scenario
-    from sim.dataset import SCENE_PEOPLE_PER_HA, DatasetConfig
+    from coglance.mission.spec import Scenario
+    from coglance.sim.dataset import SCENE_PEOPLE_PER_HA, DatasetConfig
 
     return DatasetConfig(
         scenario=None if args.scenario == "mixed" else Scenario(args.scenario),
@@ -127,7 +127,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.dataset import generate_dataset
+    from coglance.sim.dataset import generate_dataset
 
     if args.workers is not None and args.workers < 1:
         raise SimulationError(f"--workers must be >= 1, got {args.workers}")

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import MissionFileError
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register", "run"]
 
@@ -109,7 +109,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def _home_from(args: argparse.Namespace) -> tuple[float, float, float]:
     if args.mission is not None:
-        from mission.spec import load_mission
+        from coglance.mission.spec import load_mission
 
         spec = load_mission(args.mission)
         if not spec.aerial:
@@ -120,8 +120,14 @@ def _home_from(args: argparse.Namespace) -> tuple[float, float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.px4 import GeofenceAction, Px4Params, SimulatedPX4, VehicleConfig, parse_mavlink_url
-    from sim.relay import LinkImpairment, LossyRelay
+    from coglance.sim.px4 import (
+        GeofenceAction,
+        Px4Params,
+        SimulatedPX4,
+        VehicleConfig,
+        parse_mavlink_url,
+    )
+    from coglance.sim.relay import LinkImpairment, LossyRelay
 
     lat, lon, alt = _home_from(args)
     mode, host, port = parse_mavlink_url(args.mavlink)

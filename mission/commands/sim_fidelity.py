@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from coglance.errors import SimulationError
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register", "run"]
 
@@ -63,8 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.fidelity import render, side_by_side
-    from sim.px4_sitl import Px4Sitl, script_from_env
+    from coglance.sim.fidelity import render, side_by_side
+    from coglance.sim.px4_sitl import Px4Sitl, script_from_env
 
     if not args.speed > 0 or not args.timing_factor >= 1:
         raise SimulationError("--speed must be > 0 and --timing-factor >= 1")

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import MissionFileError
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register"]
 
@@ -39,9 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from fleet.geofiles import obstacles_to_geojson
-    from mission.spec import load_mission
-    from sim.layout import seeded_world
+    from coglance.fleet.geofiles import obstacles_to_geojson
+    from coglance.mission.spec import load_mission
+    from coglance.sim.layout import seeded_world
 
     spec = load_mission(args.mission_dir)
     target = args.out or spec.obstacles_path

@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 
 from coglance.errors import SimulationError
-from mission.commands._output import add_json_flag, emit
-from mission.commands.sim_dataset import add_scene_options, config_from
+from coglance.mission.commands._output import add_json_flag, emit
+from coglance.mission.commands.sim_dataset import add_scene_options, config_from
 
 __all__ = ["register"]
 
@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     import cv2
 
-    from sim.preview import dataset_sheet, render_sheet
+    from coglance.sim.preview import dataset_sheet, render_sheet
 
     if args.frames < 1:
         raise SimulationError(f"--frames must be >= 1, got {args.frames}")

@@ -14,13 +14,13 @@ import time
 from pathlib import Path
 
 from coglance.errors import SimulationError
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["register", "run"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from mission.commands.sim_drone import _home
+    from coglance.mission.commands.sim_drone import _home
 
     p = sub.add_parser(
         "px4",
@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.px4_sitl import Px4Sitl, script_from_env
+    from coglance.sim.px4_sitl import Px4Sitl, script_from_env
 
     script = args.px4_sih or script_from_env()
     if script is None:
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         )
     home = args.home or (47.397742, 8.545594, 488.0)
     if args.mission is not None:
-        from mission.spec import load_mission
+        from coglance.mission.spec import load_mission
 
         spec = load_mission(args.mission)
         uav = spec.aerial[0]

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import CoGlanceError
-from mission.commands._output import add_json_flag, emit
+from coglance.mission.commands._output import add_json_flag, emit
 
 __all__ = ["ENV_SEGMENTER_WEIGHTS", "register"]
 
@@ -126,11 +126,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _context(args: argparse.Namespace) -> Any:
-    from perception.teacher.prompts import PlatformContext
+    from coglance.perception.teacher.prompts import PlatformContext
 
     values: dict[str, float] = {}
     if args.mission is not None:
-        from mission.spec import load_mission
+        from coglance.mission.spec import load_mission
 
         spec = load_mission(args.mission)
         if spec.aerial:
@@ -159,8 +159,8 @@ def _context(args: argparse.Namespace) -> Any:
 
 
 def _segmenter(args: argparse.Namespace) -> Any:
-    from perception.teacher.errors import TeacherError
-    from perception.teacher.segmenter import OpenVocabSegmenter
+    from coglance.perception.teacher.errors import TeacherError
+    from coglance.perception.teacher.segmenter import OpenVocabSegmenter
 
     weights = args.segmenter_weights
     if weights is None and os.environ.get(ENV_SEGMENTER_WEIGHTS):
@@ -172,7 +172,7 @@ def _segmenter(args: argparse.Namespace) -> Any:
                 f"${ENV_SEGMENTER_WEIGHTS} (a directory with a Grounding DINO and a SAM 2 "
                 "transformers checkpoint)"
             )
-        from perception.teacher.grounded_sam2 import GroundedSam2Segmenter
+        from coglance.perception.teacher.grounded_sam2 import GroundedSam2Segmenter
 
         return GroundedSam2Segmenter(
             weights,
@@ -231,11 +231,11 @@ def _text(report: dict[str, Any], args: argparse.Namespace, model: str) -> str:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from perception.teacher.errors import TeacherError
-    from perception.teacher.loop import LoopSettings
-    from perception.teacher.prompts import PromptSet
-    from perception.teacher.run import discover_frames, teach
-    from perception.teacher.vlm import ChatClient, VlmConfig
+    from coglance.perception.teacher.errors import TeacherError
+    from coglance.perception.teacher.loop import LoopSettings
+    from coglance.perception.teacher.prompts import PromptSet
+    from coglance.perception.teacher.run import discover_frames, teach
+    from coglance.perception.teacher.vlm import ChatClient, VlmConfig
 
     # Everything that can be wrong with the request is checked before DATASET is touched.
     context = _context(args)

@@ -76,12 +76,12 @@ def passive_openmp() -> None:
 def run(args: argparse.Namespace) -> int:
     passive_openmp()
     from coglance.errors import PerceptionError
-    from perception.data.samples import Task
-    from perception.training.trainer import TrainConfig, train
+    from coglance.perception.data.samples import Task
+    from coglance.perception.training.trainer import TrainConfig, train
 
     task = Task(args.task)
     if args.resume:
-        from perception.training.checkpoint import load_checkpoint
+        from coglance.perception.training.checkpoint import load_checkpoint
 
         stored = (
             load_checkpoint(args.out / "last.pt")["config"]

@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mission.commands._output import add_json_flag, emit
-from mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec, load_mission
+from coglance.mission.commands._output import add_json_flag, emit
+from coglance.mission.spec import AerialRobotSpec, GroundRobotSpec, MissionSpec, load_mission
 
 __all__ = ["register", "summary"]
 

@@ -1,8 +1,8 @@
 """Dataset readers: Ultralytics YOLO layout, COCO instances, per-frame metadata."""
 
-from perception.data.discover import open_dataset, resolve_dataset
-from perception.data.metadata import FrameMetadata, parse_metadata, read_metadata
-from perception.data.samples import Annotation, LabelledImage, LabelledSet, Sample, Task
+from coglance.perception.data.discover import open_dataset, resolve_dataset
+from coglance.perception.data.metadata import FrameMetadata, parse_metadata, read_metadata
+from coglance.perception.data.samples import Annotation, LabelledImage, LabelledSet, Sample, Task
 
 __all__ = [
     "Annotation",

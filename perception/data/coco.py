@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from coglance.errors import PerceptionError
-from perception.data.metadata import find_metadata, parse_metadata
-from perception.data.samples import Annotation, LabelledImage, LabelledSet
+from coglance.perception.data.metadata import find_metadata, parse_metadata
+from coglance.perception.data.samples import Annotation, LabelledImage, LabelledSet
 
 __all__ = ["read_coco"]
 

@@ -25,9 +25,9 @@ from pathlib import Path
 
 from coglance.errors import PerceptionError
 from coglance.labels import PLATFORM_LABELS
-from perception.data.coco import read_coco
-from perception.data.samples import LabelledSet, Task
-from perception.data.yolo import read_yolo_split
+from coglance.perception.data.coco import read_coco
+from coglance.perception.data.samples import LabelledSet, Task
+from coglance.perception.data.yolo import read_yolo_split
 
 __all__ = ["TASK_FOLDERS", "TASK_YAMLS", "open_dataset", "resolve_dataset"]
 

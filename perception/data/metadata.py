@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import CoGlanceError, PerceptionError
-from perception.types import CameraIntrinsics, CameraPose, View
+from coglance.perception.types import CameraIntrinsics, CameraPose, View
 
 __all__ = ["FrameMetadata", "TargetMeta", "find_metadata", "parse_metadata", "read_metadata"]
 

@@ -20,9 +20,9 @@ import cv2
 import numpy as np
 
 from coglance.errors import PerceptionError
-from perception.data.metadata import FrameMetadata, read_metadata
-from perception.data.rle import rle_decode
-from perception.decode import box_iou
+from coglance.perception.data.metadata import FrameMetadata, read_metadata
+from coglance.perception.data.rle import rle_decode
+from coglance.perception.decode import box_iou
 
 __all__ = [
     "BOUNDARY_TOL_PX",

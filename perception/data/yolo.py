@@ -37,8 +37,8 @@ import numpy as np
 import yaml
 
 from coglance.errors import PerceptionError
-from perception.data.metadata import find_metadata
-from perception.data.samples import Annotation, LabelledImage, LabelledSet
+from coglance.perception.data.metadata import find_metadata
+from coglance.perception.data.samples import Annotation, LabelledImage, LabelledSet
 
 __all__ = ["IMAGE_SUFFIXES", "label_path_for", "read_yolo_split", "read_yolo_yaml"]
 

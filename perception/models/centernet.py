@@ -31,8 +31,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from perception.data.samples import Task
-from perception.models.blocks import ConvBNAct, DWResidual, DWSeparable
+from coglance.perception.data.samples import Task
+from coglance.perception.models.blocks import ConvBNAct, DWResidual, DWSeparable
 
 __all__ = ["OUTPUT_NAMES", "Architecture", "CentreNet", "InferenceHead", "build_model"]
 

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from perception.models.targets import Targets
+from coglance.perception.models.targets import Targets
 
 __all__ = ["BatchTargets", "LossWeights", "collate_targets", "compute_loss"]
 

@@ -32,7 +32,7 @@ Where no VLM is reachable, the distillation claim is tested with a simulated tea
 
 from __future__ import annotations
 
-from perception.teacher.errors import (
+from coglance.perception.teacher.errors import (
     AnswerFormatError,
     AnswerProblem,
     SegmenterUnavailable,
@@ -41,21 +41,21 @@ from perception.teacher.errors import (
     VlmRequestError,
     VlmTimeout,
 )
-from perception.teacher.loop import FrameLabelError, FrameTrace, LoopSettings, label_frame
-from perception.teacher.presets import NO_REVIEW, PRESETS, SELF_REVIEW
-from perception.teacher.prompts import PlatformContext, PromptSet
-from perception.teacher.quality import QualityMeter, QualityTargets, score_dataset
-from perception.teacher.run import FrameSource, TeachReport, discover_frames, teach
-from perception.teacher.segmenter import Candidate, OpenVocabSegmenter
-from perception.teacher.simulated import (
+from coglance.perception.teacher.loop import FrameLabelError, FrameTrace, LoopSettings, label_frame
+from coglance.perception.teacher.presets import NO_REVIEW, PRESETS, SELF_REVIEW
+from coglance.perception.teacher.prompts import PlatformContext, PromptSet
+from coglance.perception.teacher.quality import QualityMeter, QualityTargets, score_dataset
+from coglance.perception.teacher.run import FrameSource, TeachReport, discover_frames, teach
+from coglance.perception.teacher.segmenter import Candidate, OpenVocabSegmenter
+from coglance.perception.teacher.simulated import (
     NoiseSettings,
     PseudoLabel,
     TruthFrame,
     TruthObject,
     simulate_frame,
 )
-from perception.teacher.simulated_run import SimulatedFrame, simulate_teach
-from perception.teacher.vlm import ChatClient, ChatReply, VlmConfig
+from coglance.perception.teacher.simulated_run import SimulatedFrame, simulate_teach
+from coglance.perception.teacher.vlm import ChatClient, ChatReply, VlmConfig
 
 __all__ = [
     "NO_REVIEW",

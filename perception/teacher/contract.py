@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.teacher.errors import AnswerFormatError, AnswerProblem
+from coglance.perception.teacher.errors import AnswerFormatError, AnswerProblem
 
 __all__ = [
     "MAX_MASKS",

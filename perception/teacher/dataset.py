@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.teacher.errors import TeacherError
+from coglance.perception.teacher.errors import TeacherError
 
 __all__ = [
     "SPLITS",

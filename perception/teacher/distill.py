@@ -38,27 +38,27 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import PerceptionError
-from perception.data.discover import open_dataset
-from perception.data.samples import LabelledImage, LabelledSet, Sample, Task
-from perception.evaluation import OcclusionEvaluator
-from perception.teacher.intervals import frame_counts, metrics_from_counts, scene_bootstrap
-from perception.teacher.noise_fit import fit_noise
-from perception.teacher.presets import TARGETS
-from perception.teacher.quality import (
+from coglance.perception.data.discover import open_dataset
+from coglance.perception.data.samples import LabelledImage, LabelledSet, Sample, Task
+from coglance.perception.evaluation import OcclusionEvaluator
+from coglance.perception.teacher.intervals import frame_counts, metrics_from_counts, scene_bootstrap
+from coglance.perception.teacher.noise_fit import fit_noise
+from coglance.perception.teacher.presets import TARGETS
+from coglance.perception.teacher.quality import (
     CLASS_NAMES,
     PAPER_DISTILLED,
     PAPER_NO_REVIEW,
     PAPER_SELF_REVIEW,
     QualityMeter,
 )
-from perception.teacher.simulated import NoiseSettings, TruthFrame
-from perception.teacher.simulated_run import (
+from coglance.perception.teacher.simulated import NoiseSettings, TruthFrame
+from coglance.perception.teacher.simulated_run import (
     WRITER_VERSION,
     SimulatedFrame,
     settings_digest,
     simulate_teach,
 )
-from perception.teacher.truth_objects import truth_frame
+from coglance.perception.teacher.truth_objects import truth_frame
 
 __all__ = [
     "REPORT_SCHEMA",
@@ -195,8 +195,8 @@ def _score_teacher(
 
 
 def _train_student(cfg: DistillConfig, data: Path, run: Path, imgsz: tuple[int, int]) -> Path:
-    from perception.training.checkpoint import load_checkpoint
-    from perception.training.trainer import TrainConfig, train
+    from coglance.perception.training.checkpoint import load_checkpoint
+    from coglance.perception.training.trainer import TrainConfig, train
 
     tc = TrainConfig(
         task=Task.OCCLUSION,
@@ -230,8 +230,8 @@ def _score_student(
     best: Path, cfg: DistillConfig, truth_set: LabelledSet
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """``coglance eval`` on the test split, intervals, and inference timing."""
-    from perception.predictors import load_model
-    from perception.scoring import score_model
+    from coglance.perception.predictors import load_model
+    from coglance.perception.scoring import score_model
 
     model = load_model(best, device=cfg.device, threads=cfg.threads or 1)
     scored = score_model(model, cfg.data, split=truth_set.split)
@@ -263,7 +263,7 @@ def _score_student(
 
 
 def _history(run: Path) -> dict[str, Any]:
-    from perception.training.checkpoint import load_checkpoint
+    from coglance.perception.training.checkpoint import load_checkpoint
 
     ck = load_checkpoint(run / "last.pt")
     hist = ck["history"]

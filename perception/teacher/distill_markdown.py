@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from perception.teacher.quality import CLASS_NAMES
+from coglance.perception.teacher.quality import CLASS_NAMES
 
 __all__ = ["render_markdown", "row_name"]
 

@@ -35,9 +35,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from perception.teacher.contract import keywords_to_text_prompt
-from perception.teacher.errors import SegmenterUnavailable, TeacherError
-from perception.teacher.segmenter import Candidate
+from coglance.perception.teacher.contract import keywords_to_text_prompt
+from coglance.perception.teacher.errors import SegmenterUnavailable, TeacherError
+from coglance.perception.teacher.segmenter import Candidate
 
 __all__ = ["GroundedSam2Segmenter", "find_checkpoints"]
 

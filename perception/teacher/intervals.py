@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from perception.teacher.quality import CLASS_NAMES
+from coglance.perception.teacher.quality import CLASS_NAMES
 
 __all__ = ["COUNT_FIELDS", "frame_counts", "metrics_from_counts", "scene_bootstrap"]
 

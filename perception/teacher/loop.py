@@ -37,18 +37,18 @@ from typing import Any, Protocol, TypeVar
 import numpy as np
 
 from coglance.labels import PlatformLabel
-from perception.teacher.contract import (
+from coglance.perception.teacher.contract import (
     MAX_MASKS,
     mask_letters,
     parse_keyword_answer,
     parse_review_answer,
     parse_single_pass_answer,
 )
-from perception.teacher.errors import AnswerFormatError, TeacherError, VlmRequestError
-from perception.teacher.overlay import render_overlay
-from perception.teacher.prompts import PlatformContext, PromptSet
-from perception.teacher.segmenter import Candidate, OpenVocabSegmenter, deduplicate
-from perception.teacher.vlm import ChatReply, EncodedImage, encode_image, image_message
+from coglance.perception.teacher.errors import AnswerFormatError, TeacherError, VlmRequestError
+from coglance.perception.teacher.overlay import render_overlay
+from coglance.perception.teacher.prompts import PlatformContext, PromptSet
+from coglance.perception.teacher.segmenter import Candidate, OpenVocabSegmenter, deduplicate
+from coglance.perception.teacher.vlm import ChatReply, EncodedImage, encode_image, image_message
 
 __all__ = [
     "ChatCompleter",

@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS
-from perception.teacher.quality import CLASS_NAMES, QualityMeter, QualityTargets
-from perception.teacher.simulated import (
+from coglance.perception.teacher.quality import CLASS_NAMES, QualityMeter, QualityTargets
+from coglance.perception.teacher.simulated import (
     NoiseSettings,
     Origin,
     TruthFrame,

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from perception.teacher.contract import mask_letters
+from coglance.perception.teacher.contract import mask_letters
 
 __all__ = ["PALETTE_BGR", "letter_anchor", "render_overlay"]
 

@@ -19,8 +19,8 @@ frames and on held-out scenes, are in docs/teacher.md.
 
 from __future__ import annotations
 
-from perception.teacher.quality import PAPER_NO_REVIEW, PAPER_SELF_REVIEW, QualityTargets
-from perception.teacher.simulated import NoiseSettings, confusion_from_diagonal
+from coglance.perception.teacher.quality import PAPER_NO_REVIEW, PAPER_SELF_REVIEW, QualityTargets
+from coglance.perception.teacher.simulated import NoiseSettings, confusion_from_diagonal
 
 __all__ = ["NO_REVIEW", "PRESETS", "SELF_REVIEW", "TARGETS"]
 

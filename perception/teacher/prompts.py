@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from perception.teacher.contract import mask_letters
-from perception.teacher.errors import TeacherError
+from coglance.perception.teacher.contract import mask_letters
+from coglance.perception.teacher.errors import TeacherError
 
 __all__ = [
     "DEFAULT_PROMPT_VERSION",
@@ -107,7 +107,11 @@ class PromptSet:
         the package.
         """
         templates: dict[str, str] = {}
-        base = resources.files("perception.teacher") / "prompts" if directory is None else None
+        base = (
+            resources.files("coglance.perception.teacher") / "prompts"
+            if directory is None
+            else None
+        )
         for name in PROMPT_NAMES:
             fname = f"{name}.{version}.txt"
             try:

@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.data.discover import open_dataset
-from perception.data.samples import Sample, Task
-from perception.decode import RawPredictions
-from perception.evaluation import OcclusionEvaluator
+from coglance.perception.data.discover import open_dataset
+from coglance.perception.data.samples import Sample, Task
+from coglance.perception.decode import RawPredictions
+from coglance.perception.evaluation import OcclusionEvaluator
 
 __all__ = [
     "CLASS_NAMES",

@@ -33,17 +33,17 @@ import cv2
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS
-from perception.teacher.dataset import SPLITS, DatasetWriter, Instance
-from perception.teacher.errors import TeacherError, VlmRejected
-from perception.teacher.loop import (
+from coglance.perception.teacher.dataset import SPLITS, DatasetWriter, Instance
+from coglance.perception.teacher.errors import TeacherError, VlmRejected
+from coglance.perception.teacher.loop import (
     ChatCompleter,
     FrameLabelError,
     FrameTrace,
     LoopSettings,
     label_frame,
 )
-from perception.teacher.prompts import PlatformContext, PromptSet
-from perception.teacher.segmenter import OpenVocabSegmenter
+from coglance.perception.teacher.prompts import PlatformContext, PromptSet
+from coglance.perception.teacher.segmenter import OpenVocabSegmenter
 
 __all__ = [
     "IMAGE_SUFFIXES",

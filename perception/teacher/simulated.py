@@ -66,7 +66,7 @@ import cv2
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.teacher.errors import TeacherError
+from coglance.perception.teacher.errors import TeacherError
 
 __all__ = [
     "CONFUSION_SPLIT",

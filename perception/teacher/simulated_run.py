@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from perception.teacher.dataset import DatasetWriter, Instance
-from perception.teacher.run import TeachReport
-from perception.teacher.simulated import NoiseSettings, TruthFrame, simulate_frame
+from coglance.perception.teacher.dataset import DatasetWriter, Instance
+from coglance.perception.teacher.run import TeachReport
+from coglance.perception.teacher.simulated import NoiseSettings, TruthFrame, simulate_frame
 
 __all__ = [
     "SIM_PROVENANCE_SCHEMA",

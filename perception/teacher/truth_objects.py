@@ -32,11 +32,11 @@ from typing import Any
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.data.rle import rle_decode, rle_encode
-from perception.data.samples import Sample
-from perception.decode import mask_iou
-from perception.teacher.errors import TeacherError
-from perception.teacher.simulated import TruthFrame, TruthObject
+from coglance.perception.data.rle import rle_decode, rle_encode
+from coglance.perception.data.samples import Sample
+from coglance.perception.decode import mask_iou
+from coglance.perception.teacher.errors import TeacherError
+from coglance.perception.teacher.simulated import TruthFrame, TruthObject
 
 __all__ = [
     "TRUTH_SCHEMA",

@@ -38,7 +38,12 @@ import cv2
 import httpx
 import numpy as np
 
-from perception.teacher.errors import TeacherError, VlmRejected, VlmRequestError, VlmTimeout
+from coglance.perception.teacher.errors import (
+    TeacherError,
+    VlmRejected,
+    VlmRequestError,
+    VlmTimeout,
+)
 
 __all__ = [
     "ENV_API_KEY",

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.data.samples import Sample
-from perception.letterbox import Letterbox, affine_index_matrix
+from coglance.perception.data.samples import Sample
+from coglance.perception.letterbox import Letterbox, affine_index_matrix
 
 __all__ = ["AugmentConfig", "Prepared", "prepare_sample"]
 

@@ -12,8 +12,8 @@ from typing import Any
 import torch
 
 from coglance.errors import PerceptionError
-from perception.model_card import ModelCard
-from perception.models.centernet import Architecture, CentreNet, build_model
+from coglance.perception.model_card import ModelCard
+from coglance.perception.models.centernet import Architecture, CentreNet, build_model
 
 __all__ = ["CHECKPOINT_FORMAT", "load_checkpoint", "load_network", "save_checkpoint"]
 

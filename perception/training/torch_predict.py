@@ -7,10 +7,10 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from perception.decode import RawPredictions, decode_centrenet
-from perception.letterbox import letterbox, to_input_tensor
-from perception.model_card import ModelCard
-from perception.models.centernet import OUTPUT_NAMES, CentreNet, InferenceHead
+from coglance.perception.decode import RawPredictions, decode_centrenet
+from coglance.perception.letterbox import letterbox, to_input_tensor
+from coglance.perception.model_card import ModelCard
+from coglance.perception.models.centernet import OUTPUT_NAMES, CentreNet, InferenceHead
 
 __all__ = ["TorchPredictor"]
 

@@ -36,18 +36,18 @@ import torch
 from tqdm import tqdm
 
 from coglance.errors import PerceptionError
-from perception.data.discover import open_dataset
-from perception.data.samples import LabelledSet, Sample, Task
-from perception.decode import decode_centrenet
-from perception.evaluation import DetectionEvaluator, OcclusionEvaluator, make_evaluator
-from perception.letterbox import Letterbox
-from perception.model_card import ModelCard
-from perception.models.centernet import Architecture, CentreNet, build_model
-from perception.models.losses import LossWeights, collate_targets, compute_loss
-from perception.models.targets import build_targets
-from perception.training.augment import AugmentConfig, prepare_sample
-from perception.training.checkpoint import load_checkpoint, save_checkpoint
-from perception.training.curves import plot_curves
+from coglance.perception.data.discover import open_dataset
+from coglance.perception.data.samples import LabelledSet, Sample, Task
+from coglance.perception.decode import decode_centrenet
+from coglance.perception.evaluation import DetectionEvaluator, OcclusionEvaluator, make_evaluator
+from coglance.perception.letterbox import Letterbox
+from coglance.perception.model_card import ModelCard
+from coglance.perception.models.centernet import Architecture, CentreNet, build_model
+from coglance.perception.models.losses import LossWeights, collate_targets, compute_loss
+from coglance.perception.models.targets import build_targets
+from coglance.perception.training.augment import AugmentConfig, prepare_sample
+from coglance.perception.training.checkpoint import load_checkpoint, save_checkpoint
+from coglance.perception.training.curves import plot_curves
 
 __all__ = [
     "ARCHITECTURES",

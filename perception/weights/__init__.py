@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 from coglance.errors import PerceptionError
 
 if TYPE_CHECKING:
-    from perception.runtime import OcclusionSegmenter, PersonDetector
+    from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
 
 __all__ = [
     "ALLOCATION_LEVELS",
@@ -123,13 +123,13 @@ def manifest(root: Path | None = None) -> dict[str, Any]:
 
 def default_segmenter(*, threads: int = 2, **kwargs: Any) -> OcclusionSegmenter:
     """The shipped occlusion model, ready for :meth:`OcclusionSegmenter.predict`."""
-    from perception.runtime import OcclusionSegmenter
+    from coglance.perception.runtime import OcclusionSegmenter
 
     return OcclusionSegmenter(default_paths().occlusion_onnx, threads=threads, **kwargs)
 
 
 def default_detector(*, threads: int = 2, **kwargs: Any) -> PersonDetector:
     """The shipped person detector, ready for :meth:`PersonDetector.predict`."""
-    from perception.runtime import PersonDetector
+    from coglance.perception.runtime import PersonDetector
 
     return PersonDetector(default_paths().detector_onnx, threads=threads, **kwargs)

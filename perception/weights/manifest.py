@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from coglance.errors import PerceptionError
-from perception.model_card import ONNX_METADATA_KEY, ModelCard
-from perception.weights import ALLOCATION_LEVELS, DETECTION_LEVELS, default_paths
+from coglance.perception.model_card import ONNX_METADATA_KEY, ModelCard
+from coglance.perception.weights import ALLOCATION_LEVELS, DETECTION_LEVELS, default_paths
 
 __all__ = ["build_manifest", "main"]
 

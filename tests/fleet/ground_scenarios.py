@@ -6,10 +6,10 @@ from typing import Any
 
 import numpy as np
 
-from fleet.geo import LocalFrame
-from fleet.ground import GroundRoute, ground_route
-from fleet.routes import RobotRoute, Stop, Viewpoint
-from sim.quadruped import GroundPose
+from coglance.fleet.geo import LocalFrame
+from coglance.fleet.ground import GroundRoute, ground_route
+from coglance.fleet.routes import RobotRoute, Stop, Viewpoint
+from coglance.sim.quadruped import GroundPose
 
 #: PX4 SITL's default home, as in missions/construction-site.
 FRAME = LocalFrame(origin_lat_deg=47.397742, origin_lon_deg=8.545594, origin_alt_m=488.0)

@@ -21,9 +21,9 @@ from shapely import affinity
 from shapely.geometry import Point, Polygon, box
 from shapely.ops import unary_union
 
-from fleet.geo import Geofence, Obstacle, Obstacles
-from fleet.paths import PathPlanner
-from fleet.tasks import Robot
+from coglance.fleet.geo import Geofence, Obstacle, Obstacles
+from coglance.fleet.paths import PathPlanner
+from coglance.fleet.tasks import Robot
 
 __all__ = ["BruteForcePaths", "random_scene", "reference_ground_viewpoint"]
 

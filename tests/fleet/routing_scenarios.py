@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from shapely.geometry import Polygon, box
 
+from coglance.fleet.geo import Geofence, Obstacle, Obstacles
+from coglance.fleet.routing import Problem, Site
+from coglance.fleet.tasks import OcclusionTarget, Robot, RobotKind, build_tasks
 from coglance.labels import PlatformLabel
-from fleet.geo import Geofence, Obstacle, Obstacles
-from fleet.routing import Problem, Site
-from fleet.tasks import OcclusionTarget, Robot, RobotKind, build_tasks
 
 __all__ = [
     "drone",

@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from fleet.geo import Geofence, LocalFrame, bearing_deg
-from fleet.geofiles import load_geofence
-from fleet.routes import RobotRoute, Stop, Viewpoint
+from coglance.fleet.geo import Geofence, LocalFrame, bearing_deg
+from coglance.fleet.geofiles import load_geofence
+from coglance.fleet.routes import RobotRoute, Stop, Viewpoint
 
 __all__ = ["FRAME", "fence", "sweep_route", "sweep_stop"]
 

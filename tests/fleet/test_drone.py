@@ -22,7 +22,7 @@ from typing import Any, TypeVar
 import pytest
 
 from coglance.errors import LinkError, LinkTimeout, UploadRejected
-from fleet.drone import (
+from coglance.fleet.drone import (
     CommandRejected,
     DroneLink,
     FlightMode,
@@ -31,7 +31,7 @@ from fleet.drone import (
     MavsdkDroneLink,
     MissionStatus,
 )
-from fleet.mavlink_mission import (
+from coglance.fleet.mavlink_mission import (
     AerialMission,
     MavCmd,
     MavFrame,
@@ -42,10 +42,10 @@ from fleet.mavlink_mission import (
     renumbered,
     viewpoint_key,
 )
-from fleet.routes import RobotRoute
-from sim.px4 import GeofenceAction, SimulatedPX4, VehicleConfig
-from sim.px4_wire import Px4Mode
-from sim.relay import LinkImpairment, LossyRelay
+from coglance.fleet.routes import RobotRoute
+from coglance.sim.px4 import GeofenceAction, SimulatedPX4, VehicleConfig
+from coglance.sim.px4_wire import Px4Mode
+from coglance.sim.relay import LinkImpairment, LossyRelay
 from tests.fleet.sweep_routes import FRAME, fence, sweep_route, sweep_stop
 from tests.vehicles import VEHICLES, Vehicle, needs_px4, vehicle
 
@@ -188,7 +188,7 @@ def _passed(progress: list[Any], mission_id: int, m: AerialMission, *, since: in
 def test_a_two_occlusion_sweep_flies_to_completion_with_every_item_passed_in_order(
     kind: str, caplog: pytest.LogCaptureFixture
 ) -> None:
-    caplog.set_level(logging.INFO, logger="fleet.drone")
+    caplog.set_level(logging.INFO, logger="coglance.fleet.drone")
 
     async def body() -> None:
         async with vehicle(kind) as veh:
@@ -306,7 +306,7 @@ def test_a_replacement_skips_what_the_vehicle_flew_while_the_upload_ran(kind: st
             expected = next(k for k in order if k not in flown)
             assert viewpoint_key(new[report.continued_index]) == expected
             # and flies on from there: no viewpoint it flew is passed again
-            nxt = new.index_of("occ-1", new[report.continued_index].viewpoint_index + 1)
+            nxt = new.first_flown(report.continued_index + 1)  # the next position item
             while not any(p.mission_id == report.mission_id and p.current_seq > nxt
                           for p in progress):  # fmt: skip
                 await asyncio.sleep(0.05)
@@ -321,7 +321,7 @@ def test_a_replacement_skips_what_the_vehicle_flew_while_the_upload_ran(kind: st
 def test_geofence_breach_is_handled_by_the_vehicle_and_reported(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    caplog.set_level(logging.INFO, logger="fleet.drone")
+    caplog.set_level(logging.INFO, logger="coglance.fleet.drone")
 
     async def body() -> None:
         async with sim_link(speedup=30.0) as (v, link):

@@ -12,7 +12,7 @@ from pyproj import Geod
 from shapely.geometry import Polygon, box
 
 from coglance.errors import GeofenceViolation
-from fleet.geo import Circle, Geofence, LocalFrame, Obstacle, Obstacles, bearing_deg
+from coglance.fleet.geo import Circle, Geofence, LocalFrame, Obstacle, Obstacles, bearing_deg
 
 GEOD = Geod(ellps="WGS84")
 ZURICH = LocalFrame(origin_lat_deg=47.397742, origin_lon_deg=8.545594, origin_alt_m=488.0)

@@ -9,8 +9,8 @@ import pytest
 from shapely.geometry import box
 
 from coglance.errors import MissionFileError
-from fleet.geo import Circle, Geofence, LocalFrame, Obstacle, Obstacles
-from fleet.geofiles import (
+from coglance.fleet.geo import Circle, Geofence, LocalFrame, Obstacle, Obstacles
+from coglance.fleet.geofiles import (
     geofence_to_geojson,
     load_geofence,
     load_obstacles,

@@ -7,15 +7,15 @@ import json
 import pytest
 
 from coglance.errors import PlanningError
-from fleet.geo import LocalFrame
-from fleet.ground import (
+from coglance.fleet.geo import LocalFrame
+from coglance.fleet.ground import (
     MAX_WAYPOINTS,
     GroundRoute,
     GroundWaypoint,
     WaypointKind,
     ground_route,
 )
-from fleet.routes import RobotRoute, Stop, Viewpoint
+from coglance.fleet.routes import RobotRoute, Stop, Viewpoint
 
 FRAME = LocalFrame(origin_lat_deg=47.397742, origin_lon_deg=8.545594, origin_alt_m=488.0)
 

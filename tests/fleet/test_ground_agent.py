@@ -13,17 +13,17 @@ import numpy as np
 import pytest
 
 from coglance.errors import UploadRejected
-from fleet.ground import MAX_WAYPOINTS
-from fleet.ground_agent import MAX_BODY_BYTES, AgentConfigError, RouteBook, create_app
-from fleet.ground_api import RouteResult
-from fleet.ground_server import (
+from coglance.fleet.ground import MAX_WAYPOINTS
+from coglance.fleet.ground_agent import MAX_BODY_BYTES, AgentConfigError, RouteBook, create_app
+from coglance.fleet.ground_api import RouteResult
+from coglance.fleet.ground_server import (
     AgentServer,
     check_listen_address,
     is_loopback,
     parse_listen,
     read_token_file,
 )
-from sim.quadruped import SimAgent, SimQuadruped, start_sim_agent
+from coglance.sim.quadruped import SimAgent, SimQuadruped, start_sim_agent
 from tests.fleet.ground_scenarios import FRAME, RecordingCamera, patrol, replan, wire_route
 
 

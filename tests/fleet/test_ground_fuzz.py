@@ -20,9 +20,9 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fleet.ground import MAX_WAYPOINTS, ROUTE_ID_PATTERN
-from fleet.ground_agent import create_app
-from sim.quadruped import SimAgent, SimQuadruped, start_sim_agent
+from coglance.fleet.ground import MAX_WAYPOINTS, ROUTE_ID_PATTERN
+from coglance.fleet.ground_agent import create_app
+from coglance.sim.quadruped import SimAgent, SimQuadruped, start_sim_agent
 from tests.fleet.ground_scenarios import FRAME, RecordingCamera, patrol
 
 SCHEMA = schemathesis.openapi.from_dict(

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from coglance.errors import LinkError, LinkTimeout, UploadRejected
-from fleet.ground_api import RobotState, RouteResult
-from fleet.ground_link import CameraUnavailable, GroundLink, GroundStatus
-from sim.quadruped import SimAgent, start_sim_agent
+from coglance.fleet.ground_api import RobotState, RouteResult
+from coglance.fleet.ground_link import CameraUnavailable, GroundLink, GroundStatus
+from coglance.sim.quadruped import SimAgent, start_sim_agent
 from tests.fleet.ground_scenarios import FRAME, RecordingCamera, patrol, replan
 
 pytestmark = pytest.mark.asyncio

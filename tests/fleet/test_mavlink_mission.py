@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coglance.errors import GeofenceViolation, PlanningError
-from fleet.geo import bearing_deg
-from fleet.mavlink_mission import (
+from coglance.fleet.geo import bearing_deg
+from coglance.fleet.mavlink_mission import (
     AerialMission,
     EndAction,
     ItemRole,

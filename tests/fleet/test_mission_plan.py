@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from coglance.errors import MissionFileError
-from fleet.geofiles import geofence_from_plan
-from fleet.mavlink_mission import MavFrame, build_aerial_mission
-from fleet.mission_plan import (
+from coglance.fleet.geofiles import geofence_from_plan
+from coglance.fleet.mavlink_mission import MavFrame, build_aerial_mission
+from coglance.fleet.mission_plan import (
     load_mission_plan,
     mission_from_plan,
     mission_to_plan,

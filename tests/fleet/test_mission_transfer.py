@@ -16,10 +16,10 @@ from typing import Any
 
 import pytest
 
-from fleet.mavlink_mission import MavCmd, MissionItem, compare_items, renumbered
-from fleet.mission_transfer import Downloader, TransferOutcome, Uploader
-from sim.px4_mission import MissionManager, WireItem, crc32_items, stored_form
-from sim.px4_wire import mavlink, new_codec
+from coglance.fleet.mavlink_mission import MavCmd, MissionItem, compare_items, renumbered
+from coglance.fleet.mission_transfer import Downloader, TransferOutcome, Uploader
+from coglance.sim.px4_mission import MissionManager, WireItem, crc32_items, stored_form
+from coglance.sim.px4_wire import mavlink, new_codec
 
 
 @dataclass

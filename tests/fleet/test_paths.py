@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, box
 
 from coglance.errors import PlanningError
-from fleet.geo import Geofence, Obstacle, Obstacles
-from fleet.paths import PathPlanner, fence_blockers, fence_inclusion
-from mission.spec import load_mission
+from coglance.fleet.geo import Geofence, Obstacle, Obstacles
+from coglance.fleet.paths import PathPlanner, fence_blockers, fence_inclusion
+from coglance.mission.spec import load_mission
 from tests.fleet.path_reference import BruteForcePaths, random_scene
 from tests.fleet.routing_scenarios import walled_yard
 

@@ -6,10 +6,10 @@ import pytest
 from matplotlib.patches import Circle
 
 from coglance.errors import PlanningError
+from coglance.fleet.routemap import route_map_figure, save_route_map
+from coglance.fleet.routing import Problem, SolveParams, solve
+from coglance.fleet.tasks import OcclusionTarget, build_tasks
 from coglance.labels import PlatformLabel
-from fleet.routemap import route_map_figure, save_route_map
-from fleet.routing import Problem, SolveParams, solve
-from fleet.tasks import OcclusionTarget, build_tasks
 from tests.fleet.routing_scenarios import drone, quadruped, square, walled_yard
 
 

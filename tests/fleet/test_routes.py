@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from coglance.errors import PlanningError
-from fleet.routes import RobotRoute, Stop, Viewpoint
+from coglance.fleet.routes import RobotRoute, Stop, Viewpoint
 
 
 def vp(**kw) -> Viewpoint:

@@ -9,9 +9,8 @@ import pytest
 from shapely.geometry import LineString, box
 
 from coglance.errors import PlanningError
-from coglance.labels import PlatformLabel
-from fleet.geo import Geofence
-from fleet.routing import (
+from coglance.fleet.geo import Geofence
+from coglance.fleet.routing import (
     Metaheuristic,
     Moved,
     Objective,
@@ -24,7 +23,8 @@ from fleet.routing import (
     replan,
     solve,
 )
-from fleet.tasks import OcclusionTarget, Request, RobotKind, build_tasks
+from coglance.fleet.tasks import OcclusionTarget, Request, RobotKind, build_tasks
+from coglance.labels import PlatformLabel
 from tests.fleet.routing_scenarios import (
     drone,
     open_field,
@@ -165,7 +165,7 @@ def test_a_task_across_a_closed_exclusion_band_is_unreachable() -> None:
 def test_a_ground_task_in_a_closed_pen_has_no_viewpoint() -> None:
     site = walled_yard()
     pen = box(2, 30, 12, 39).difference(box(3, 31, 11, 38))
-    from fleet.geo import Obstacle, Obstacles
+    from coglance.fleet.geo import Obstacle, Obstacles
 
     site = Site(
         fence=site.fence,

@@ -12,8 +12,8 @@ import itertools
 import numpy as np
 import pytest
 
-from fleet.routing import SolveParams, Solver, matrices, solve
-from fleet.routing_exact import held_karp_open_paths, solve_enumerated, solve_exact
+from coglance.fleet.routing import SolveParams, Solver, matrices, solve
+from coglance.fleet.routing_exact import held_karp_open_paths, solve_enumerated, solve_exact
 from tests.fleet.routing_scenarios import random_problem
 
 

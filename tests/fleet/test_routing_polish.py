@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fleet.routing_polish import polish_path
+from coglance.fleet.routing_polish import polish_path
 
 
 def length(c, seq) -> int:

@@ -6,8 +6,7 @@ import pytest
 from shapely.geometry import Polygon, box
 
 from coglance.errors import PlanningError
-from coglance.labels import PlatformLabel
-from fleet.tasks import (
+from coglance.fleet.tasks import (
     ALL_KINDS,
     OcclusionTarget,
     Request,
@@ -18,6 +17,7 @@ from fleet.tasks import (
     TaskSource,
     build_tasks,
 )
+from coglance.labels import PlatformLabel
 
 GROUND_ONLY = frozenset({RobotKind.GROUND})
 AERIAL_ONLY = frozenset({RobotKind.AERIAL})

@@ -12,11 +12,11 @@ import shapely
 from shapely.geometry import Point, box
 
 from coglance.errors import PlanningError
-from fleet.geo import Geofence, Obstacle, Obstacles, bearing_deg
-from fleet.routing import Site, SolveParams, solve
-from fleet.routing_costs import TravelModel
-from fleet.viewpoints import SightIndex, aerial_sweep, ground_viewpoint, sweep_radius_m
-from mission.spec import load_mission
+from coglance.fleet.geo import Geofence, Obstacle, Obstacles, bearing_deg
+from coglance.fleet.routing import Site, SolveParams, solve
+from coglance.fleet.routing_costs import TravelModel
+from coglance.fleet.viewpoints import SightIndex, aerial_sweep, ground_viewpoint, sweep_radius_m
+from coglance.mission.spec import load_mission
 from tests.fleet.path_reference import BruteForcePaths, random_scene, reference_ground_viewpoint
 from tests.fleet.routing_scenarios import (
     drone,
@@ -339,7 +339,7 @@ def test_on_the_construction_site_ground_viewpoints_follow_the_rule_spelt_out() 
     start = travel.start_point(robot, robot.position_en)
     brute = BruteForcePaths(ground)
     sight = SightIndex(site.obstacles)
-    from sim.layout import seeded_world
+    from coglance.sim.layout import seeded_world
 
     occ = [
         o

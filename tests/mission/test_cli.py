@@ -7,7 +7,7 @@ import re
 import subprocess
 import sys
 
-from mission.cli import main
+from coglance.mission.cli import main
 from tests.conftest import MISSIONS, example_missions
 
 
@@ -35,7 +35,7 @@ def test_validate_json_is_machine_readable(capsys) -> None:
 
 def test_user_error_is_one_line_and_status_2(tmp_path) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "mission.cli", "validate", str(tmp_path)],
+        [sys.executable, "-m", "coglance.mission.cli", "validate", str(tmp_path)],
         capture_output=True,
         text=True,
         check=False,
@@ -48,7 +48,10 @@ def test_user_error_is_one_line_and_status_2(tmp_path) -> None:
 
 def test_help_lists_commands() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "mission.cli", "--help"], capture_output=True, text=True, check=True
+        [sys.executable, "-m", "coglance.mission.cli", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
     )
     assert "validate" in proc.stdout and "--log-level" in proc.stdout
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from mission.controller import (
+from coglance.mission.controller import (
     FINAL_STATES,
     GUARDS,
     TRANSITIONS,
@@ -13,7 +13,7 @@ from mission.controller import (
     Trigger,
     new_machine,
 )
-from mission.machine import InvalidTransition, Machine, Transition
+from coglance.mission.machine import InvalidTransition, Machine, Transition
 
 READY = Situation(
     drone_healthy=True, ground_reachable=True, robots_inside_fence=True, fence_verified=True

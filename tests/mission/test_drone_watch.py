@@ -9,11 +9,11 @@ from typing import Any
 import pytest
 from shapely.geometry import box
 
-from fleet.drone_types import CameraPose, PositionSample
-from fleet.geo import Geofence
-from mission.controller import Abort, Trigger
-from mission.drone_watch import DroneWatch
-from mission.events import EventLog
+from coglance.fleet.drone_types import CameraPose, PositionSample
+from coglance.fleet.geo import Geofence
+from coglance.mission.controller import Abort, Trigger
+from coglance.mission.drone_watch import DroneWatch
+from coglance.mission.events import EventLog
 
 FENCE = Geofence(inclusion_polygons=(box(-50, -50, 50, 50),))
 

@@ -12,10 +12,10 @@ import time
 
 import pytest
 
-from fleet.ground_api import RobotState
-from fleet.ground_link import GroundLink
-from mission.cli import main
-from mission.spec import load_mission
+from coglance.fleet.ground_api import RobotState
+from coglance.fleet.ground_link import GroundLink
+from coglance.mission.cli import main
+from coglance.mission.spec import load_mission
 from tests.conftest import MISSIONS, REPO
 from tests.fleet.ground_scenarios import patrol
 
@@ -40,7 +40,7 @@ def test_ground_agent_serves_the_mission_robot_until_sigterm(tmp_path) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen(
         [
-            sys.executable, "-m", "mission.cli", "ground-agent", "--backend", "sim",
+            sys.executable, "-m", "coglance.mission.cli", "ground-agent", "--backend", "sim",
             "--listen", "127.0.0.1:0", "--token-file", str(token_file),
             "--mission", str(mission), "--speedup", "50",
         ],

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from shapely.geometry import box
 
+from coglance.fleet.geo import Geofence
 from coglance.labels import PlatformLabel
-from fleet.geo import Geofence
-from mission.decisions import ArgmaxCertifier
-from mission.occlusion_map import OcclusionMap, OcclusionObservation
+from coglance.mission.decisions import ArgmaxCertifier
+from coglance.mission.occlusion_map import OcclusionMap, OcclusionObservation
 
 FENCE = Geofence(inclusion_polygons=(box(-50, -50, 50, 50),))
 CERT = ArgmaxCertifier(("ground", "either", "both"))

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mission.decisions import ArgmaxCertifier
-from mission.pipeline import Pipeline
-from mission.sightings import SightingLedger
-from perception.georef import Camera, georeference_detection
-from perception.types import CameraIntrinsics, CameraPose, Detection, Frame, PixelBox, View
+from coglance.mission.decisions import ArgmaxCertifier
+from coglance.mission.pipeline import Pipeline
+from coglance.mission.sightings import SightingLedger
+from coglance.perception.georef import Camera, georeference_detection
+from coglance.perception.types import CameraIntrinsics, CameraPose, Detection, Frame, PixelBox, View
 
 K = CameraIntrinsics.from_fov(width_px=320, height_px=240, hfov_deg=70.0)
 NAMES = ("person", "post")

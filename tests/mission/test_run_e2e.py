@@ -16,10 +16,10 @@ from typing import Any
 
 import pytest
 
-from mission.events import read_events
-from mission.runner import RunParams
-from mission.session import RunOptions, System, run_mission
-from mission.spec import AerialRobotSpec, load_mission
+from coglance.mission.events import read_events
+from coglance.mission.runner import RunParams
+from coglance.mission.session import RunOptions, System, run_mission
+from coglance.mission.spec import AerialRobotSpec, load_mission
 from tests.conftest import MISSIONS
 
 pytestmark = pytest.mark.slow
@@ -290,7 +290,7 @@ def test_a_route_push_lost_on_the_link_is_sent_again_when_it_recovers(
     tmp_path, monkeypatch
 ) -> None:
     from coglance.errors import LinkTimeout
-    from fleet.ground_link import GroundLink
+    from coglance.fleet.ground_link import GroundLink
 
     real_push = GroundLink.push_route
     calls = {"n": 0}
@@ -320,7 +320,7 @@ def test_a_route_the_agent_refuses_is_reported_unresolved_not_waited_for(
     tmp_path, monkeypatch
 ) -> None:
     from coglance.errors import UploadRejected
-    from fleet.ground_link import GroundLink
+    from coglance.fleet.ground_link import GroundLink
 
     real_push = GroundLink.push_route
     calls = {"n": 0}
@@ -347,8 +347,8 @@ def test_a_request_no_ground_viewpoint_sees_is_closed_not_waited_for(tmp_path, m
     """A request on a spot no robot can look at (walled in, say) is closed as
     unresolved once nothing else is left: a compare run waited for one until the time
     limit. Here every request's 0.5 m disc gets no ground viewpoint."""
-    import fleet.routing_costs as rc
-    from fleet.viewpoints import GroundView
+    import coglance.fleet.routing_costs as rc
+    from coglance.fleet.viewpoints import GroundView
 
     real = rc.ground_viewpoint
 

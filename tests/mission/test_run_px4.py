@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from mission.events import read_events
-from mission.session import RunOptions, System, run_mission
-from mission.spec import load_mission
-from sim.px4_sitl import Px4Sitl
+from coglance.mission.events import read_events
+from coglance.mission.session import RunOptions, System, run_mission
+from coglance.mission.spec import load_mission
+from coglance.sim.px4_sitl import Px4Sitl
 from tests.conftest import example_missions
 from tests.vehicles import PX4_SPEED, needs_px4, px4_script
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from mission.decisions import Decision, DecisionKind
-from mission.sightings import RequestStatus, SightingLedger, SightingObservation
+from coglance.mission.decisions import Decision, DecisionKind
+from coglance.mission.sightings import RequestStatus, SightingLedger, SightingObservation
 
 
 def decision(label, top="person", pset=("person",), conf=0.9) -> Decision:
@@ -149,7 +149,7 @@ def distractor(conf=0.9):
 
 
 def test_a_find_another_view_disagrees_with_is_contested_and_the_ground_robot_settles_it() -> None:
-    from mission.sightings import FindStatus
+    from coglance.mission.sightings import FindStatus
 
     led = SightingLedger()
     fid = led.observe(sight((10, 5), decision("person", conf=0.55)))[0].ref
@@ -174,7 +174,7 @@ def test_a_find_another_view_disagrees_with_is_contested_and_the_ground_robot_se
 
 
 def test_a_contest_raised_first_by_dissent_is_retracted_by_a_ground_non_person() -> None:
-    from mission.sightings import FindStatus
+    from coglance.mission.sightings import FindStatus
 
     led = SightingLedger()
     # an abstention whose set excludes a person, then a person certified beside it
@@ -202,10 +202,10 @@ def test_a_contest_raised_first_by_dissent_is_retracted_by_a_ground_non_person()
 
 def test_a_request_retried_after_a_look_carries_where_it_was_looked_at_from(tmp_path) -> None:
     """The second attempt's planner task avoids the side of the first look."""
-    from fleet.routing_costs import TravelModel
-    from fleet.viewpoints import ground_viewpoint
-    from mission.events import EventLog
-    from mission.knowledge import Knowledge
+    from coglance.fleet.routing_costs import TravelModel
+    from coglance.fleet.viewpoints import ground_viewpoint
+    from coglance.mission.events import EventLog
+    from coglance.mission.knowledge import Knowledge
     from tests.fleet.routing_scenarios import quadruped, walled_yard
 
     site = walled_yard()

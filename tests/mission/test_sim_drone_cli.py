@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from mission.cli import main
+from coglance.mission.cli import main
 from tests.conftest import MISSIONS
 from tests.sim.mav_client import MavClient
 
@@ -33,7 +33,7 @@ def test_sim_drone_sends_heartbeats_to_the_client_and_reports_json(capsys) -> No
 
 def test_a_bad_home_is_a_usage_error() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "mission.cli", "sim", "drone", "--home", "91,0,0"],
+        [sys.executable, "-m", "coglance.mission.cli", "sim", "drone", "--home", "91,0,0"],
         capture_output=True,
         text=True,
         check=False,

@@ -10,10 +10,10 @@ import sys
 
 import pytest
 
-from mission.cli import main
-from mission.session import RunOptions, System, run_mission
-from mission.spec import load_mission
-from sim.px4_sitl import Px4Sitl
+from coglance.mission.cli import main
+from coglance.mission.session import RunOptions, System, run_mission
+from coglance.mission.spec import load_mission
+from coglance.sim.px4_sitl import Px4Sitl
 from tests.conftest import MISSIONS
 from tests.vehicles import PX4_SPEED, needs_px4, px4_script
 
@@ -21,7 +21,7 @@ from tests.vehicles import PX4_SPEED, needs_px4, px4_script
 def _cli(*argv: str) -> subprocess.CompletedProcess[str]:
     env = {k: v for k, v in os.environ.items() if k != "COGLANCE_PX4_SIH"}
     return subprocess.run(
-        [sys.executable, "-m", "mission.cli", *argv],
+        [sys.executable, "-m", "coglance.mission.cli", *argv],
         capture_output=True,
         text=True,
         check=False,

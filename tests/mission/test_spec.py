@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from coglance.errors import MissionFileError
-from mission.spec import (
+from coglance.mission.spec import (
     AerialRobotSpec,
     GroundRobotSpec,
     RobotKind,

@@ -8,21 +8,26 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
-import uq
+from coglance import uq
 from coglance.errors import CoGlanceError
+from coglance.fleet.mavlink_mission import ItemRole, MavCmd, validate_mission
 from coglance.labels import PlatformLabel
-from fleet.mavlink_mission import ItemRole, MavCmd, validate_mission
-from mission.decisions import ArgmaxCertifier, DecisionKind, ExactCertifier, TwoStageCertifier
-from mission.events import EventLog, read_events
-from mission.scoring import (
+from coglance.mission.decisions import (
+    ArgmaxCertifier,
+    DecisionKind,
+    ExactCertifier,
+    TwoStageCertifier,
+)
+from coglance.mission.events import EventLog, read_events
+from coglance.mission.scoring import (
     PlannedOcclusion,
     TruthObject,
     TruthOcclusion,
     TruthPerson,
     score_run,
 )
-from mission.spec import load_mission
-from mission.survey import SURVEY_TASK, SurveyParams, survey_mission, survey_points
+from coglance.mission.spec import load_mission
+from coglance.mission.survey import SURVEY_TASK, SurveyParams, survey_mission, survey_points
 from tests.conftest import MISSIONS
 
 

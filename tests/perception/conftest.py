@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from perception.data.samples import Task
-from perception.training.trainer import TrainConfig, TrainResult, train
-from tests.perception.synthetic import write_dataset
+from coglance.perception.data.samples import Task
+from coglance.perception.data.synthetic import write_dataset
+from coglance.perception.training.trainer import TrainConfig, TrainResult, train
 
 SIZE = (128, 96)
 
@@ -67,7 +67,7 @@ def trained_det(det_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Tra
 def sim_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small dataset from the simulator (``coglance sim dataset``): 30 frames, 5 scenes,
     a third of them from the ground robot; train/val/test split by scene."""
-    from sim.dataset import DatasetConfig, generate_dataset
+    from coglance.sim.dataset import DatasetConfig, generate_dataset
 
     out = tmp_path_factory.mktemp("sim") / "ds"
     cfg = DatasetConfig(scenario=None, frames=30, seed=5, frames_per_scene=6, ground_fraction=0.35)

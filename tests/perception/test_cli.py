@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mission.cli import main
-from perception.training.trainer import TrainResult
+from coglance.mission.cli import main
+from coglance.perception.training.trainer import TrainResult
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -10,11 +10,17 @@ import numpy as np
 import pytest
 
 from coglance.errors import PerceptionError
-from perception.data import Task, open_dataset, parse_metadata, read_metadata, resolve_dataset
-from perception.data.rle import rle_decode, rle_encode
-from perception.data.samples import rasterise_polygons
-from perception.types import View
-from tests.perception.synthetic import write_dataset
+from coglance.perception.data import (
+    Task,
+    open_dataset,
+    parse_metadata,
+    read_metadata,
+    resolve_dataset,
+)
+from coglance.perception.data.rle import rle_decode, rle_encode
+from coglance.perception.data.samples import rasterise_polygons
+from coglance.perception.data.synthetic import write_dataset
+from coglance.perception.types import View
 
 
 def _tiny_yolo(root: Path, lines: list[str], names: str = "[ground, either, both]") -> Path:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.decode import RawPredictions
-from perception.evaluation import DetectionEvaluator, OcclusionEvaluator
-from perception.types import View
+from coglance.perception.decode import RawPredictions
+from coglance.perception.evaluation import DetectionEvaluator, OcclusionEvaluator
+from coglance.perception.types import View
 
 H, W = 40, 60
 
@@ -87,7 +87,7 @@ def test_score_units_for_calibration(occ: OcclusionEvaluator) -> None:
 
 
 def test_score_units_are_what_calibrate_reads(occ: OcclusionEvaluator, tmp_path) -> None:
-    from uq.scores import load_scores
+    from coglance.uq.scores import load_scores
 
     path = tmp_path / "u.npz"
     np.savez(path, **occ.score_units(0.1))

@@ -13,14 +13,14 @@ import pytest
 
 from coglance.errors import PerceptionError
 from coglance.labels import PlatformLabel
-from perception.data import Task, open_dataset
-from perception.decode import mask_iou
-from perception.export import export_onnx
-from perception.model_card import ONNX_METADATA_KEY, ModelCard
-from perception.predictors import load_model
-from perception.runtime import OcclusionSegmenter, PersonDetector, open_backend
-from perception.training.trainer import TrainResult
-from perception.types import CameraIntrinsics, CameraPose, Frame
+from coglance.perception.data import Task, open_dataset
+from coglance.perception.decode import mask_iou
+from coglance.perception.export import export_onnx
+from coglance.perception.model_card import ONNX_METADATA_KEY, ModelCard
+from coglance.perception.predictors import load_model
+from coglance.perception.runtime import OcclusionSegmenter, PersonDetector, open_backend
+from coglance.perception.training.trainer import TrainResult
+from coglance.perception.types import CameraIntrinsics, CameraPose, Frame
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -125,8 +125,8 @@ def test_wrong_model_for_the_task_is_refused(
 def test_the_runtime_never_imports_torch(occ_onnx: Path, det_onnx: Path) -> None:
     code = f"""
 import sys, numpy as np
-from perception.runtime import OcclusionSegmenter, PersonDetector
-from perception.types import Frame
+from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
+from coglance.perception.types import Frame
 f = Frame(image_bgr=np.full((96, 128, 3), 90, np.uint8))
 OcclusionSegmenter({str(occ_onnx)!r}, threads=1).predict(f)
 PersonDetector({str(det_onnx)!r}, threads=1).predict(f)

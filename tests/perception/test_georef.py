@@ -11,15 +11,15 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
 from coglance.errors import PerceptionError
-from perception.data.samples import rasterise_polygons
-from perception.georef import (
+from coglance.perception.data.samples import rasterise_polygons
+from coglance.perception.georef import (
     Camera,
     box_to_ground_point,
     georeference_detection,
     ground_metres_per_pixel,
     mask_to_footprint,
 )
-from perception.types import CameraIntrinsics, CameraPose, Detection, Frame, PixelBox
+from coglance.perception.types import CameraIntrinsics, CameraPose, Detection, Frame, PixelBox
 
 K = CameraIntrinsics.from_fov(width_px=320, height_px=240, hfov_deg=70.0)
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.georef import mask_to_footprint
-from sim.camera import aerial_camera, ground_camera
-from tests.perception.simframes import (
+from coglance.perception.georef import mask_to_footprint
+from coglance.sim.camera import aerial_camera, ground_camera
+from coglance.sim.frames import (
     held_out_frames,
     perception_camera,
     true_box_ground_error_m,
@@ -75,9 +75,9 @@ def test_true_masks_cast_onto_their_occluders(frames) -> None:
 
 def test_overhead_covers_are_cast_under_the_canopy_and_screens_onto_the_ground(frames) -> None:
     from coglance.labels import PlatformLabel
-    from mission.scoring import footprint_overlap as _overlap
-    from mission.sim_wiring import truth_prediction
-    from perception.georef import occlusion_footprint
+    from coglance.mission.scoring import footprint_overlap as _overlap
+    from coglance.mission.sim_wiring import truth_prediction
+    from coglance.perception.georef import occlusion_footprint
 
     covers, screens = [], []
     for sf in frames:

@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 import torch
 
-from perception.data.samples import Sample, Task, rasterise_polygons
-from perception.decode import decode_centrenet, mask_iou
-from perception.letterbox import Letterbox
-from perception.models.centernet import OUTPUT_NAMES, InferenceHead, build_model
-from perception.models.losses import collate_targets, compute_loss
-from perception.models.targets import build_targets, centre_of
-from perception.training.augment import prepare_sample
-from perception.training.trainer import ARCHITECTURES
+from coglance.perception.data.samples import Sample, Task, rasterise_polygons
+from coglance.perception.decode import decode_centrenet, mask_iou
+from coglance.perception.letterbox import Letterbox
+from coglance.perception.models.centernet import OUTPUT_NAMES, InferenceHead, build_model
+from coglance.perception.models.losses import collate_targets, compute_loss
+from coglance.perception.models.targets import build_targets, centre_of
+from coglance.perception.training.augment import prepare_sample
+from coglance.perception.training.trainer import ARCHITECTURES
 
 
 @pytest.mark.parametrize(("task", "k"), [(Task.OCCLUSION, 3), (Task.DETECTOR, 4)])

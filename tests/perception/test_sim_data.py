@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from coglance.labels import PLATFORM_LABELS
-from perception.data import open_dataset, resolve_dataset
-from perception.data.coco import read_coco
-from perception.data.samples import Task
-from perception.types import View
+from coglance.perception.data import open_dataset, resolve_dataset
+from coglance.perception.data.coco import read_coco
+from coglance.perception.data.samples import Task
+from coglance.perception.types import View
 
 
 def _meta(root: Path, split: str, name: str) -> dict:

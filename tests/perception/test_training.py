@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from coglance.errors import PerceptionError
-from perception.data.samples import Task
-from perception.training.checkpoint import load_checkpoint
-from perception.training.trainer import TrainConfig, TrainResult, train
-from tests.perception.synthetic import write_dataset
+from coglance.perception.data.samples import Task
+from coglance.perception.data.synthetic import write_dataset
+from coglance.perception.training.checkpoint import load_checkpoint
+from coglance.perception.training.trainer import TrainConfig, TrainResult, train
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import pytest
 
 from coglance.errors import PerceptionError
 from coglance.labels import PlatformLabel
-from perception import (
+from coglance.perception import (
     CameraIntrinsics,
     CameraPose,
     Detection,

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from coglance.labels import PLATFORM_LABELS
-from perception.evaluation import DetectionEvaluator, OcclusionEvaluator
-from perception.predictors import load_model
-from perception.types import View
-from perception.weights import (
+from coglance.perception.evaluation import DetectionEvaluator, OcclusionEvaluator
+from coglance.perception.predictors import load_model
+from coglance.perception.types import View
+from coglance.perception.weights import (
     ALLOCATION_LEVELS,
     DETECTION_LEVELS,
     default_detector,
@@ -25,8 +25,8 @@ from perception.weights import (
     default_segmenter,
     manifest,
 )
-from tests.perception.simframes import held_out_frames
-from uq import Abstained, Certified, load
+from coglance.sim.frames import held_out_frames
+from coglance.uq import Abstained, Certified, load
 
 NAMES = tuple(lab.value for lab in PLATFORM_LABELS)
 

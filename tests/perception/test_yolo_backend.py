@@ -13,8 +13,8 @@ from torch import nn
 
 from coglance.errors import PerceptionError
 from coglance.labels import PlatformLabel
-from perception.runtime import OcclusionSegmenter, PersonDetector
-from perception.types import Frame
+from coglance.perception.runtime import OcclusionSegmenter, PersonDetector
+from coglance.perception.types import Frame
 
 IN_H, IN_W = 64, 128  # model input; proto maps are 16×32 (stride 4)
 

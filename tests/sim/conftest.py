@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from mission.spec import MissionSpec, load_mission
-from sim.layout import seeded_world
-from sim.world import World
+from coglance.mission.spec import MissionSpec, load_mission
+from coglance.sim.layout import seeded_world
+from coglance.sim.world import World
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 

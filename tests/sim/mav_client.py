@@ -15,8 +15,8 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from typing import Any
 
-from sim.px4 import SimulatedPX4, VehicleConfig
-from sim.px4_wire import MissionCount, mavlink, new_codec
+from coglance.sim.px4 import SimulatedPX4, VehicleConfig
+from coglance.sim.px4_wire import MissionCount, mavlink, new_codec
 
 __all__ = ["MavClient", "vehicle_and_client"]
 

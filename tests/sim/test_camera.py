@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from coglance.errors import SimulationError
-from sim.camera import AERIAL_SENSOR, Camera, CameraPose, Intrinsics, aerial_camera, ground_camera
+from coglance.sim.camera import (
+    AERIAL_SENSOR,
+    Camera,
+    CameraPose,
+    Intrinsics,
+    aerial_camera,
+    ground_camera,
+)
 
 
 def test_aerial_camera_has_the_imx477_6mm_field_of_view_at_any_size() -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from mission.cli import main
+from coglance.mission.cli import main
 
 
 def test_sim_dataset_writes_a_dataset_and_reports_it(

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from coglance.errors import SimulationError
-from mission.spec import Scenario
-from sim.dataset import DatasetConfig, generate_dataset, plan_scenes
+from coglance.mission.spec import Scenario
+from coglance.sim.dataset import DatasetConfig, generate_dataset, plan_scenes
 
 CFG = DatasetConfig(scenario=None, frames=12, seed=7, frames_per_scene=4, ground_fraction=0.25)
 
@@ -163,7 +163,7 @@ def test_bad_configurations_are_refused(kwargs: dict) -> None:
 def test_people_density_adds_people_and_keeps_the_rest_of_the_scene() -> None:
     from dataclasses import replace
 
-    from sim.dataset import scene_world
+    from coglance.sim.dataset import scene_world
 
     job = plan_scenes(DatasetConfig(scenario=Scenario.BRUSH, frames=16, seed=3))[0]
     base = scene_world(job)

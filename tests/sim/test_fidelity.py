@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from sim.fidelity import Kind, Observations, compare, observe, render, side_by_side
-from sim.px4 import SimulatedPX4
-from sim.px4_sitl import Px4Sitl
+from coglance.sim.fidelity import Kind, Observations, compare, observe, render, side_by_side
+from coglance.sim.px4 import SimulatedPX4
+from coglance.sim.px4_sitl import Px4Sitl
 from tests.vehicles import PX4_SPEED, needs_px4, px4_script
 
 REFERENCE = Path(__file__).with_name("px4_reference.json")

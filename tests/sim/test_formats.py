@@ -6,7 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from sim.formats import CocoBuilder, join_pieces, mask_polygons, yolo_box_line, yolo_polygon_line
+from coglance.sim.formats import (
+    CocoBuilder,
+    join_pieces,
+    mask_polygons,
+    yolo_box_line,
+    yolo_polygon_line,
+)
 
 
 def raster(poly: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

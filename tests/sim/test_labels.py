@@ -7,8 +7,8 @@ import pytest
 from shapely.geometry import box
 
 from coglance.labels import PlatformLabel
-from sim.labels import Rule, classify
-from sim.objects import (
+from coglance.sim.labels import Rule, classify
+from coglance.sim.objects import (
     OccluderKind,
     barrier,
     build_occluder,
@@ -24,7 +24,7 @@ from sim.objects import (
     tree_over,
     wall,
 )
-from sim.parts import Part, Role, Shape, Surface
+from coglance.sim.parts import Part, Role, Shape, Surface
 
 G, E, B = PlatformLabel.GROUND, PlatformLabel.EITHER, PlatformLabel.BOTH
 

@@ -13,10 +13,10 @@ import time
 import pytest
 
 from coglance.errors import SimulationError
-from sim.px4 import GeofenceAction, SimulatedPX4, VehicleConfig, parse_mavlink_url
-from sim.px4_mission import ProtocolTiming, crc32_items
-from sim.px4_navigator import LandedState, MissionState
-from sim.px4_wire import Px4Mode, mavlink
+from coglance.sim.px4 import GeofenceAction, SimulatedPX4, VehicleConfig, parse_mavlink_url
+from coglance.sim.px4_mission import ProtocolTiming, crc32_items
+from coglance.sim.px4_navigator import LandedState, MissionState
+from coglance.sim.px4_wire import Px4Mode, mavlink
 from tests.sim.mav_client import MavClient, vehicle_and_client
 
 M = mavlink

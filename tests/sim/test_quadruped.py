@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from coglance.errors import SimulationError
-from fleet.geo import LocalFrame
-from fleet.ground import GroundRoute, GroundWaypoint, WaypointKind
-from fleet.ground_agent import NoCameraError
-from fleet.ground_api import RobotState
-from sim.quadruped import (
+from coglance.fleet.geo import LocalFrame
+from coglance.fleet.ground import GroundRoute, GroundWaypoint, WaypointKind
+from coglance.fleet.ground_agent import NoCameraError
+from coglance.fleet.ground_api import RobotState
+from coglance.sim.quadruped import (
     GroundPose,
     QuadrupedKinematics,
     QuadrupedParams,

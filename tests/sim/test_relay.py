@@ -10,7 +10,7 @@ from collections import Counter
 import pytest
 
 from coglance.errors import SimulationError
-from sim.relay import LinkImpairment, LossyRelay
+from coglance.sim.relay import LinkImpairment, LossyRelay
 
 
 def _pump(seed: int, n: int = 1000, **imp: float) -> tuple[Counter[int], list[int], LossyRelay]:

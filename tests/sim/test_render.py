@@ -8,13 +8,20 @@ import math
 import numpy as np
 import pytest
 
-from sim.appearance import FrameLook, SceneLook
-from sim.camera import AERIAL_SENSOR, Camera, CameraPose, Intrinsics, aerial_camera, ground_camera
-from sim.objects import Clothing, OccluderKind, Placement, Posture, container, person, tree
-from sim.parts import Part, Role, Shape, Surface
-from sim.scene_render import SceneRenderer
-from sim.truth import frame_truth
-from sim.world import World
+from coglance.sim.appearance import FrameLook, SceneLook
+from coglance.sim.camera import (
+    AERIAL_SENSOR,
+    Camera,
+    CameraPose,
+    Intrinsics,
+    aerial_camera,
+    ground_camera,
+)
+from coglance.sim.objects import Clothing, OccluderKind, Placement, Posture, container, person, tree
+from coglance.sim.parts import Part, Role, Shape, Surface
+from coglance.sim.scene_render import SceneRenderer
+from coglance.sim.truth import frame_truth
+from coglance.sim.world import World
 
 
 @pytest.fixture(scope="module")
@@ -227,7 +234,7 @@ def test_the_sensor_intrinsics_scale_with_the_image(renderer, brush_world: World
 
 
 def test_observe_renders_a_world_at_a_pose_with_its_ground_truth(brush_world: World) -> None:
-    from sim.truth import observe
+    from coglance.sim.truth import observe
 
     target = brush_world.occlusions[0].footprint.centroid
     frame, truth = observe(brush_world, aerial_camera(target.x, target.y - 10.0))
@@ -239,7 +246,7 @@ def test_observe_renders_a_world_at_a_pose_with_its_ground_truth(brush_world: Wo
 def test_hiding_bodies_out_of_view_changes_no_pixel(
     renderer, construction_world: World, monkeypatch
 ) -> None:  # type: ignore[no-untyped-def]
-    import sim.scene_render as sr
+    import coglance.sim.scene_render as sr
 
     renderer.load(construction_world)
     c = construction_world.occlusions[0].footprint.centroid

@@ -11,16 +11,16 @@ import pytest
 from shapely.geometry import Point, box
 
 from coglance.errors import SimulationError
+from coglance.fleet.geo import Geofence
 from coglance.labels import PlatformLabel
-from fleet.geo import Geofence
-from mission.cli import main
-from mission.spec import MissionSpec, Scenario
-from sim.dataset import DatasetConfig, plan_scenes, scene_world
-from sim.labels import Rule, classify
-from sim.layout import seeded_world
-from sim.objects import Placement
-from sim.parts import Role
-from sim.world import GENERATED_PREFIX, World
+from coglance.mission.cli import main
+from coglance.mission.spec import MissionSpec, Scenario
+from coglance.sim.dataset import DatasetConfig, plan_scenes, scene_world
+from coglance.sim.labels import Rule, classify
+from coglance.sim.layout import seeded_world
+from coglance.sim.objects import Placement
+from coglance.sim.parts import Role
+from coglance.sim.world import GENERATED_PREFIX, World
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 FENCE = Geofence(inclusion_polygons=(box(-30, -25, 30, 25),))
@@ -155,8 +155,8 @@ def test_the_example_missions_obstacle_files_agree_with_their_worlds(mission: st
 def test_sim_obstacles_writes_a_layer_the_planner_reads_back_and_is_idempotent(
     mission_copy, capsys
 ) -> None:  # type: ignore[no-untyped-def]
-    from fleet.geofiles import load_obstacles
-    from mission.spec import load_mission
+    from coglance.fleet.geofiles import load_obstacles
+    from coglance.mission.spec import load_mission
 
     d = mission_copy("brush-area")
     (d / "mission.toml").write_text(

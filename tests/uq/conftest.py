@@ -7,8 +7,8 @@ from datetime import UTC, datetime
 import numpy as np
 import pytest
 
-from uq.synthetic import CIFAR10_CLASSES, cifar_like
-from uq.two_stage import TwoStage, calibrate
+from coglance.uq.synthetic import CIFAR10_CLASSES, cifar_like
+from coglance.uq.two_stage import TwoStage, calibrate
 
 FIXED_TIME = datetime(2025, 3, 1, 12, 0, tzinfo=UTC)
 ALLOCATION = ("ground", "either", "both")

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from coglance.errors import CalibrationError
+from coglance.uq.artifact import SCHEMA_VERSION, ArtifactError, from_dict, load, save, to_dict
+from coglance.uq.two_stage import TwoStage, calibrate
 from tests.uq.conftest import ALLOCATION, FIXED_TIME
-from uq.artifact import SCHEMA_VERSION, ArtifactError, from_dict, load, save, to_dict
-from uq.two_stage import TwoStage, calibrate
 
 
 def test_round_trip_is_exact(cifar_model: TwoStage, cifar_scores, tmp_path: Path) -> None:

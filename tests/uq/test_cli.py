@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mission.cli import main
-from uq.artifact import load
-from uq.scores import save_scores
-from uq.synthetic import CIFAR10_CLASSES, cifar_like
+from coglance.mission.cli import main
+from coglance.uq.artifact import load
+from coglance.uq.scores import save_scores
+from coglance.uq.synthetic import CIFAR10_CLASSES, cifar_like
 
 
 @pytest.fixture(scope="module")

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from coglance.errors import CalibrationError
-from uq.conformal import (
+from coglance.uq.conformal import (
     ConformalCalibration,
     calibrate_conformal,
     conformal_quantile,
     conformal_rank,
     lac_scores,
 )
-from uq.synthetic import cifar_like
+from coglance.uq.synthetic import cifar_like
 
 
 def _reference(cal_p, cal_y, test_p, eps):

@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 
 from coglance.errors import CalibrationError
-from mission.cli import main
+from coglance.mission.cli import main
+from coglance.uq.artifact import ArtifactError, from_dict, load, save, to_dict
+from coglance.uq.conformal import calibrate_conformal
+from coglance.uq.evaluation import evaluate
+from coglance.uq.risk import calibrate_risk
+from coglance.uq.scores import load_scores, save_scores
+from coglance.uq.two_stage import calibrate
 from tests.uq.conftest import ALLOCATION, FIXED_TIME
-from uq.artifact import ArtifactError, from_dict, load, save, to_dict
-from uq.conformal import calibrate_conformal
-from uq.evaluation import evaluate
-from uq.risk import calibrate_risk
-from uq.scores import load_scores, save_scores
-from uq.two_stage import calibrate
 
 
 @pytest.fixture(scope="module")

@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from coglance.errors import CalibrationError
-from mission.cli import main
+from coglance.mission.cli import main
+from coglance.uq.artifact import from_dict, load, save, to_dict
+from coglance.uq.evaluation import evaluate
+from coglance.uq.risk import calibrate_risk
+from coglance.uq.scores import ScoresFileError, load_scores, save_scores
+from coglance.uq.two_stage import Certified, calibrate
 from tests.uq.conftest import ALLOCATION, FIXED_TIME
-from uq.artifact import from_dict, load, save, to_dict
-from uq.evaluation import evaluate
-from uq.risk import calibrate_risk
-from uq.scores import ScoresFileError, load_scores, save_scores
-from uq.two_stage import Certified, calibrate
 
 
 @pytest.fixture(scope="module")

@@ -7,16 +7,16 @@ import importlib
 import pytest
 
 MODULES = [
-    "uq",
-    "uq.artifact",
-    "uq.conformal",
-    "uq.evaluation",
-    "uq.inputs",
-    "uq.report",
-    "uq.risk",
-    "uq.scores",
-    "uq.synthetic",
-    "uq.two_stage",
+    "coglance.uq",
+    "coglance.uq.artifact",
+    "coglance.uq.conformal",
+    "coglance.uq.evaluation",
+    "coglance.uq.inputs",
+    "coglance.uq.report",
+    "coglance.uq.risk",
+    "coglance.uq.scores",
+    "coglance.uq.synthetic",
+    "coglance.uq.two_stage",
 ]
 
 
@@ -28,7 +28,7 @@ def test_every_exported_name_exists(name: str) -> None:
 
 
 def test_controller_entry_points_are_exported() -> None:
-    import uq
+    from coglance import uq
 
     for n in ("load", "save", "calibrate", "Certified", "Abstained", "TwoStage", "evaluate"):
         assert n in uq.__all__

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from coglance.uq.evaluation import evaluate
+from coglance.uq.report import markdown_report, risk_figure, write_report
+from coglance.uq.two_stage import TwoStage, calibrate
 from tests.uq.conftest import ALLOCATION, FIXED_TIME
-from uq.evaluation import evaluate
-from uq.report import markdown_report, risk_figure, write_report
-from uq.two_stage import TwoStage, calibrate
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from coglance.errors import CalibrationError
-from uq.risk import (
+from coglance.uq.risk import (
     RiskCalibration,
     calibrate_risk,
     clopper_pearson_upper,

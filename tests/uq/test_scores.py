@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from coglance.errors import CalibrationError
+from coglance.uq.scores import ScoresFileError, load_scores, save_scores, split_scores
+from coglance.uq.synthetic import cifar_like
 from tests.uq.conftest import ALLOCATION
-from uq.scores import ScoresFileError, load_scores, save_scores, split_scores
-from uq.synthetic import cifar_like
 
 
 @pytest.mark.parametrize("suffix", [".npz", ".csv"])
@@ -83,7 +83,7 @@ def test_bad_npz_is_refused(tmp_path: Path) -> None:
 
 def test_split_is_seeded_and_disjoint() -> None:
     p, y = cifar_like(1000, seed=0)
-    from uq.scores import Scores
+    from coglance.uq.scores import Scores
 
     s = Scores(probs=p, labels=y, class_names=None)  # type: ignore[arg-type]
     cal, test = split_scores(s, 0.3, seed=7)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from coglance.errors import CalibrationError
+from coglance.uq.artifact import load, save
+from coglance.uq.synthetic import softmax
+from coglance.uq.two_stage import calibrate
 from tests.uq.conftest import FIXED_TIME
-from uq.artifact import load, save
-from uq.synthetic import softmax
-from uq.two_stage import calibrate
 
 NAMES = ("person", "distractor")
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from coglance.errors import CalibrationError
+from coglance.uq.conformal import calibrate_conformal
+from coglance.uq.two_stage import Abstained, Certified, TwoStage, calibrate, data_sha256
 from tests.uq.conftest import ALLOCATION, FIXED_TIME
-from uq.conformal import calibrate_conformal
-from uq.two_stage import Abstained, Certified, TwoStage, calibrate, data_sha256
 
 
 def test_single_sample_gives_one_outcome_with_its_guarantee(cifar_model: TwoStage) -> None:

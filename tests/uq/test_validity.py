@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from scipy import special, stats
 
-from uq.conformal import conformal_quantile, conformal_rank
-from uq.risk import clopper_pearson_upper, default_grid, fixed_sequence_select, risk_curve
-from uq.synthetic import cifar_like
-from uq.two_stage import calibrate
+from coglance.uq.conformal import conformal_quantile, conformal_rank
+from coglance.uq.risk import clopper_pearson_upper, default_grid, fixed_sequence_select, risk_curve
+from coglance.uq.synthetic import cifar_like
+from coglance.uq.two_stage import calibrate
 
 pytestmark = pytest.mark.slow
 

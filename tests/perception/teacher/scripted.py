@@ -20,7 +20,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from perception.teacher.contract import (
+from coglance.perception.teacher.contract import (
     KeywordAnswer,
     ReviewAnswer,
     SinglePassAnswer,
@@ -28,7 +28,7 @@ from perception.teacher.contract import (
     format_review_answer,
     format_single_pass_answer,
 )
-from perception.teacher.segmenter import Candidate
+from coglance.perception.teacher.segmenter import Candidate
 
 __all__ = [
     "SCENE_HW",

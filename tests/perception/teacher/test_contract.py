@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.teacher.contract import (
+from coglance.perception.teacher.contract import (
     KeywordAnswer,
     ReviewAnswer,
     SinglePassAnswer,
@@ -18,7 +18,7 @@ from perception.teacher.contract import (
     parse_review_answer,
     parse_single_pass_answer,
 )
-from perception.teacher.errors import AnswerFormatError, AnswerProblem
+from coglance.perception.teacher.errors import AnswerFormatError, AnswerProblem
 
 PAPER_STYLE_REVIEW = """REVIEW = np.array(["keep - dense canopy hides the ground beneath.", \
 "remove bad - mask boundary is misaligned with the wall.", \

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from mission.cli import main
-from sim.dataset import DatasetConfig, generate_dataset
+from coglance.mission.cli import main
+from coglance.sim.dataset import DatasetConfig, generate_dataset
 
 FAST = ["--epochs", "1", "--arch", "tiny", "--batch", "8", "--bootstrap", "50"]
 

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perception.teacher.errors import SegmenterUnavailable
-from perception.teacher.grounded_sam2 import find_checkpoints
-from perception.teacher.segmenter import OpenVocabSegmenter
+from coglance.perception.teacher.errors import SegmenterUnavailable
+from coglance.perception.teacher.grounded_sam2 import find_checkpoints
+from coglance.perception.teacher.segmenter import OpenVocabSegmenter
 from tests.perception.teacher.scripted import scene_image
 
 
@@ -156,7 +156,7 @@ def no_network(monkeypatch):
 
 
 def test_tiny_checkpoints_load_offline_and_segment(tiny_weights, no_network) -> None:
-    from perception.teacher.grounded_sam2 import GroundedSam2Segmenter
+    from coglance.perception.teacher.grounded_sam2 import GroundedSam2Segmenter
 
     seg = GroundedSam2Segmenter(
         tiny_weights,
@@ -184,7 +184,7 @@ def test_tiny_checkpoints_load_offline_and_segment(tiny_weights, no_network) -> 
 
 
 def test_each_token_is_owned_by_its_keyword(tiny_weights) -> None:
-    from perception.teacher.grounded_sam2 import GroundedSam2Segmenter
+    from coglance.perception.teacher.grounded_sam2 import GroundedSam2Segmenter
 
     seg = GroundedSam2Segmenter(tiny_weights, device="cpu")
     owner = seg._token_keywords(
@@ -196,7 +196,7 @@ def test_each_token_is_owned_by_its_keyword(tiny_weights) -> None:
 
 def test_a_broken_checkpoint_is_unavailable_not_a_crash(tmp_path) -> None:
     pytest.importorskip("transformers")
-    from perception.teacher.grounded_sam2 import GroundedSam2Segmenter
+    from coglance.perception.teacher.grounded_sam2 import GroundedSam2Segmenter
 
     fake_checkpoint(tmp_path / "gd", "grounding-dino")
     fake_checkpoint(tmp_path / "sam", "sam2")

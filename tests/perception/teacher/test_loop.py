@@ -10,11 +10,11 @@ from typing import Any
 import pytest
 
 from coglance.labels import PlatformLabel
-from perception.teacher.errors import VlmTimeout
-from perception.teacher.loop import FrameLabelError, LoopSettings, Stage, label_frame
-from perception.teacher.prompts import PlatformContext, PromptSet
-from perception.teacher.segmenter import mask_iou
-from perception.teacher.vlm import ChatReply
+from coglance.perception.teacher.errors import VlmTimeout
+from coglance.perception.teacher.loop import FrameLabelError, LoopSettings, Stage, label_frame
+from coglance.perception.teacher.prompts import PlatformContext, PromptSet
+from coglance.perception.teacher.segmenter import mask_iou
+from coglance.perception.teacher.vlm import ChatReply
 from tests.perception.teacher.scripted import (
     DEFAULT_TABLE,
     ScriptedSegmenter,
@@ -239,7 +239,7 @@ def test_segmenter_contract_violation_is_an_error() -> None:
             out = super().segment(image_bgr, keywords)
             return [type(c)(mask=c.mask, score=c.score, keyword="something else") for c in out]
 
-    from perception.teacher.errors import TeacherError
+    from coglance.perception.teacher.errors import TeacherError
 
     with pytest.raises(TeacherError, match="something else"):
         label_frame(

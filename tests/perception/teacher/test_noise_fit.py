@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from coglance.labels import PLATFORM_LABELS
-from perception.teacher.noise_fit import fit_noise, measure_noise
-from perception.teacher.presets import PRESETS, TARGETS
-from perception.teacher.quality import QualityTargets
-from perception.teacher.simulated import NoiseSettings, TruthFrame, TruthObject
+from coglance.perception.teacher.noise_fit import fit_noise, measure_noise
+from coglance.perception.teacher.presets import PRESETS, TARGETS
+from coglance.perception.teacher.quality import QualityTargets
+from coglance.perception.teacher.simulated import NoiseSettings, TruthFrame, TruthObject
 
 H, W = 48, 64
 

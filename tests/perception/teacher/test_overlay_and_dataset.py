@@ -10,16 +10,16 @@ import pytest
 from scipy import ndimage
 
 from coglance.labels import PlatformLabel
-from perception.data.samples import rasterise_polygons
-from perception.teacher.dataset import (
+from coglance.perception.data.samples import rasterise_polygons
+from coglance.perception.teacher.dataset import (
     DatasetWriter,
     Instance,
     join_polygons,
     mask_to_polygons,
     yolo_line,
 )
-from perception.teacher.overlay import PALETTE_BGR, letter_anchor, render_overlay
-from perception.teacher.segmenter import mask_iou
+from coglance.perception.teacher.overlay import PALETTE_BGR, letter_anchor, render_overlay
+from coglance.perception.teacher.segmenter import mask_iou
 from tests.perception.teacher.scripted import scene_image, scene_masks
 
 

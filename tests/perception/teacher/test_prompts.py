@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from perception.teacher.errors import TeacherError
-from perception.teacher.prompts import PROMPT_NAMES, PlatformContext, PromptSet
+from coglance.perception.teacher.errors import TeacherError
+from coglance.perception.teacher.prompts import PROMPT_NAMES, PlatformContext, PromptSet
 
 PLACEHOLDER = re.compile(r"\$\{?[A-Za-z_]")
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from coglance.labels import PlatformLabel
-from perception.decode import mask_iou
-from perception.teacher.errors import TeacherError
-from perception.teacher.presets import PRESETS
-from perception.teacher.simulated import (
+from coglance.perception.decode import mask_iou
+from coglance.perception.teacher.errors import TeacherError
+from coglance.perception.teacher.presets import PRESETS
+from coglance.perception.teacher.simulated import (
     Distortion,
     NoiseSettings,
     Origin,

@@ -11,17 +11,17 @@ import numpy as np
 import pytest
 
 from coglance.labels import PLATFORM_LABELS, PlatformLabel
-from perception.data.discover import open_dataset
-from perception.data.samples import Task
-from perception.evaluation import OcclusionEvaluator
-from perception.teacher.dataset import DatasetWriter, Instance
-from perception.teacher.errors import TeacherError
-from perception.teacher.intervals import frame_counts, metrics_from_counts, scene_bootstrap
-from perception.teacher.presets import PRESETS
-from perception.teacher.quality import QualityMeter, as_predictions, score_dataset
-from perception.teacher.simulated import NoiseSettings
-from perception.teacher.simulated_run import SimulatedFrame, simulate_teach
-from perception.teacher.truth_objects import (
+from coglance.perception.data.discover import open_dataset
+from coglance.perception.data.samples import Task
+from coglance.perception.evaluation import OcclusionEvaluator
+from coglance.perception.teacher.dataset import DatasetWriter, Instance
+from coglance.perception.teacher.errors import TeacherError
+from coglance.perception.teacher.intervals import frame_counts, metrics_from_counts, scene_bootstrap
+from coglance.perception.teacher.presets import PRESETS
+from coglance.perception.teacher.quality import QualityMeter, as_predictions, score_dataset
+from coglance.perception.teacher.simulated import NoiseSettings
+from coglance.perception.teacher.simulated_run import SimulatedFrame, simulate_teach
+from coglance.perception.teacher.truth_objects import (
     object_record,
     read_truth_objects,
     truth_frame,

@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from mission.cli import main
-from perception.teacher.errors import TeacherError
-from perception.teacher.run import assign_split, discover_frames
+from coglance.mission.cli import main
+from coglance.perception.teacher.errors import TeacherError
+from coglance.perception.teacher.run import assign_split, discover_frames
 from tests.perception.teacher.scripted import (
     Reply,
     ScriptedVlmServer,

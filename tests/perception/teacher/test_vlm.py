@@ -9,8 +9,13 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.teacher.errors import TeacherError, VlmRejected, VlmRequestError, VlmTimeout
-from perception.teacher.vlm import (
+from coglance.perception.teacher.errors import (
+    TeacherError,
+    VlmRejected,
+    VlmRequestError,
+    VlmTimeout,
+)
+from coglance.perception.teacher.vlm import (
     ChatClient,
     VlmConfig,
     chat_completions_url,

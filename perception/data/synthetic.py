@@ -19,8 +19,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.data.rle import rle_encode
-from perception.data.samples import rasterise_polygons
+from coglance.perception.data.rle import rle_encode
+from coglance.perception.data.samples import rasterise_polygons
 
 OCCLUSION_NAMES = ("ground", "either", "both")
 DETECTOR_NAMES = ("person", "post", "crate")

@@ -14,13 +14,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mission.spec import Scenario
-from perception.georef import Camera, box_to_ground_point
-from perception.types import CameraIntrinsics, CameraPose, Frame, PixelBox, View
-from sim.camera import Camera as SimCamera
-from sim.dataset import DatasetConfig, SceneJob, scene_frames, scene_world
-from sim.truth import FrameTruth, TargetView
-from sim.world import World
+from coglance.perception.georef import Camera, box_to_ground_point
+from coglance.perception.types import CameraIntrinsics, CameraPose, Frame, PixelBox, View
+from coglance.sim.camera import Camera as SimCamera
+from coglance.sim.dataset import DatasetConfig, SceneJob, scene_frames, scene_world
+from coglance.sim.truth import FrameTruth, TargetView
+from coglance.sim.world import World
+from coglance.world import Scenario
 
 __all__ = [
     "HELD_OUT_SEED",
