@@ -26,9 +26,10 @@ demo: $(STAMP)
 	$(VENV)/bin/coglance validate missions/*/
 	$(VENV)/bin/coglance run missions/construction-site --speedup 20
 
-# Real PX4 SITL for the px4-marked tests: the workspace's build when it is there (an
-# exported COGLANCE_PX4_SIH wins); without one those tests are skipped with a reason.
-PX4_SIH ?= $(wildcard $(abspath ../shared/px4-sitl/px4-sih))
+# Real PX4 SITL for the px4-marked tests: the workspace's build beside the checkout (or
+# at /work/shared for a clone made elsewhere) when it is there; an exported
+# COGLANCE_PX4_SIH wins. Without one those tests are skipped with a reason.
+PX4_SIH ?= $(firstword $(wildcard $(abspath ../shared/px4-sitl/px4-sih) /work/shared/px4-sitl/px4-sih))
 
 test: $(STAMP)
 	COGLANCE_PX4_SIH="$${COGLANCE_PX4_SIH:-$(PX4_SIH)}" $(PY) -m pytest

@@ -79,6 +79,7 @@ from coglance.fleet.geo import Geofence, LocalFrame
 from coglance.fleet.mavlink_mission import (
     AerialMission,
     MavCmd,
+    MavFrame,
     MissionItem,
     MissionType,
     compare_items,
@@ -228,6 +229,7 @@ class MavsdkDroneLink:
         self._transfer_lock = threading.Lock()
         self._transfer_subs: list[Any] = []
         self._sysid = 1
+        self._fence: Geofence | None = None  # the fence on the vehicle, once verified
 
     # ---------------------------------------------------------------------------------
     # connection
@@ -1013,6 +1015,7 @@ class MavsdkDroneLink:
         items = fence_items(fence, frame)
         await self._transfer(items, MissionType.FENCE, "geofence")
         await self._verify(items, MissionType.FENCE, "geofence")
+        self._fence = fence if frame == self.frame else None
 
     async def replace_in_flight(self, mission: AerialMission, next_index: int) -> ReplaceReport:
         """Replace the flying mission and continue at ``next_index`` (see the module doc).
@@ -1053,10 +1056,13 @@ class MavsdkDroneLink:
             for it in old.items[: old_track.done + 1]:
                 if (key := viewpoint_key(it)) is not None:
                     passed.add(key)
-        start = _past(flagged, next_index, passed)
+        # the furthest place past what was flown that the vehicle reaches on a straight
+        # leg inside the fence (a leg nobody planned must not cut an exclusion zone)
+        starts = _resume_points(flagged, next_index, passed)
+        start = next((i for i in reversed(starts) if self._leg_ok(flagged, i)), next_index)
         log.debug(
-            "%s: old mission progress %s, %d viewpoints passed, continuing at %d",
-            self.robot_id, old_track, len(passed), start,
+            "%s: old mission progress %s, %d viewpoints passed, continuing at %d of %s",
+            self.robot_id, old_track, len(passed), start, starts,
         )  # fmt: skip
         want = flagged.first_flown(start)
         first = await self._first_report(mission_id, since=t_ack)
@@ -1095,6 +1101,22 @@ class MavsdkDroneLink:
             first_reported_index=first,
             corrected=corrected,
         )
+
+    def _leg_ok(self, mission: AerialMission, index: int) -> bool:
+        """Whether the straight leg from the vehicle to the item it flies for ``index``
+        stays inside the fence (``True`` when the fence or the position is unknown)."""
+        if self._fence is None or self.frame is None or self._telemetry is None:
+            return True
+        p = self._telemetry._plugin.position()  # MAVSDK's last position
+        lat, lon = _finite(p.latitude_deg), _finite(p.longitude_deg)
+        if lat is None or lon is None:
+            return True
+        it = mission[mission.first_flown(index)]
+        if it.frame == MavFrame.MISSION:
+            return True  # no position (RTL …)
+        here = self.frame.to_en(lat, lon)
+        there = self.frame.to_en(it.lat_deg, it.lon_deg)
+        return self._fence.contains_segment(here, there)
 
     def _old_track(self, new_id: int) -> _Track | None:
         """The progress of the mission flown before ``new_id`` (the latest other one)."""
@@ -1281,17 +1303,22 @@ class MavsdkDroneLink:
             self._text_queues.remove(q)
 
 
-def _past(mission: AerialMission, index: int, passed: set[tuple[str, int, int]]) -> int:
-    """The index to send a vehicle to so that it goes on at ``index`` without flying a
-    viewpoint in ``passed`` again: ``index``, or just after the last passed viewpoint
-    of a run of them (the DO items after it still run)."""
+def _resume_points(
+    mission: AerialMission, index: int, passed: set[tuple[str, int, int]]
+) -> list[int]:
+    """Where a vehicle sent to ``index`` may go on instead so as not to fly a viewpoint
+    in ``passed`` again, nearest first: ``index``, then just after each viewpoint of the
+    run of passed ones that starts there (the DO items after it still run); the last
+    one flies nothing twice."""
+    out = [index]
     i = index
     while True:
         j = mission.first_flown(i)
         key = viewpoint_key(mission[j])
         if key is None or key not in passed or j + 1 >= len(mission):
-            return i
+            return out
         i = j + 1
+        out.append(i)
 
 
 def _advance(tracks: dict[int, _Track], c: _MissionCurrent) -> None:
