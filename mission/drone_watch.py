@@ -13,10 +13,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
 from collections.abc import Callable
 from typing import Any
 
+from coglance.clock import Clock
 from coglance.fleet.drone_types import CameraPose as DroneCameraPose
 from coglance.fleet.drone_types import (
     DroneLink,
@@ -47,7 +47,7 @@ class DroneWatch:
     events
         The run's event log (flight modes and vehicle texts are logged).
     clock
-        Mission time (for the recorded track).
+        Mission time (the recorded track) and wall time (silences, waits).
     timeout_s
         No pose for this long (wall time) is a lost link.
     fence_margin_m
@@ -61,7 +61,7 @@ class DroneWatch:
         robot_id: str,
         fence: Geofence,
         events: EventLog,
-        clock: Callable[[], float],
+        clock: Clock,
         timeout_s: float,
         fence_margin_m: float,
     ) -> None:
@@ -97,7 +97,7 @@ class DroneWatch:
     async def _poses(self) -> None:
         async for p in self.drone.camera_poses():
             self.pose = p
-            self.pose_wall = time.monotonic()
+            self.pose_wall = self.clock.wall()
             pos = p.position
             if pos.e_m is not None and pos.n_m is not None:
                 en = (pos.e_m, pos.n_m)
@@ -151,11 +151,11 @@ class DroneWatch:
     def check(self) -> None:
         """Raise :class:`~mission.controller.Abort` for a lost link, a vehicle that left
         its mission by itself, or a fence breach."""
-        if self.pose_wall is not None and time.monotonic() - self.pose_wall > self.timeout_s:
+        if self.pose_wall is not None and self.clock.wall() - self.pose_wall > self.timeout_s:
             raise Abort(
                 Trigger.DRONE_LOST,
                 f"no telemetry from {self.robot_id} for "
-                f"{time.monotonic() - self.pose_wall:.1f} s (limit {self.timeout_s} s)",
+                f"{self.clock.wall() - self.pose_wall:.1f} s (limit {self.timeout_s} s)",
             )
         if self.flying_mission and self.mode in (FlightMode.RETURN_TO_LAUNCH, FlightMode.LAND):
             raise Abort(
@@ -227,9 +227,9 @@ class DroneWatch:
         self, pred: Callable[[], bool], *, timeout_s: float, what: str, poll_s: float
     ) -> None:
         """Wait for ``pred`` while watching for faults; a timeout is fatal."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self.clock.wall() + timeout_s
         while not pred():
             self.check()
-            if time.monotonic() > deadline:
+            if self.clock.wall() > deadline:
                 raise Abort(Trigger.FATAL, f"timed out after {timeout_s:.0f} s waiting for {what}")
             await asyncio.sleep(poll_s)

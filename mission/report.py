@@ -1,7 +1,7 @@
 """The run directory's products: ``report.md``, ``map.png``, ``mission.plan``,
 ``ground_route.geojson`` and ``summary.json``.
 
-Everything here is derived from the runner's state after the run (the event log is
+Everything here is derived from the finished run's record (the event log is
 written as the run goes); a scored run also gets the comparison with the world's
 ground truth.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from coglance.fleet.mission_plan import save_mission_plan
-from coglance.mission.runner import MissionRunner
+from coglance.mission.run_types import RunRecord
 from coglance.mission.scoring import FIND_RADIUS_M, RunScore, TruthPerson
 
 __all__ = ["LABEL_COLOURS", "summary_data", "write_map", "write_report"]
@@ -50,29 +50,29 @@ def _pct(values: Sequence[float], q: float) -> float | None:
     return float(xs[k])
 
 
-def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dict[str, Any]:
+def summary_data(record: RunRecord, *, score: RunScore | None = None) -> dict[str, Any]:
     """Plain-data summary of a finished run (``summary.json``; also what the report shows)."""
-    s = runner.summary
-    locked = runner.occlusions.locked()
+    s = record.summary
+    locked = record.knowledge.occlusions.locked()
     decisions: dict[str, int] = {}
     for t in locked:
         key = t.label.value if t.label is not None else "abstained"
         decisions[key] = decisions.get(key, 0) + 1
     certified = sum(1 for t in locked if t.decision.kind.value == "certified")
-    reqs = list(runner.ledger.requests.values())
+    reqs = list(record.knowledge.ledger.requests.values())
     replan_ms = s.plan_latency_ms[1:]
     upload_ms = [p["latency_ms"] for p in s.replans]
     visits_by_robot: dict[str, int] = {}
     for v in s.visits:
         visits_by_robot[v.robot_id] = visits_by_robot.get(v.robot_id, 0) + 1
     data: dict[str, Any] = {
-        "mission": runner.spec.name,
+        "mission": record.spec.name,
         "final_state": s.final_state.value,
         "reason": s.reason,
         "mission_time_s": round(s.mission_time_s, 1),
         "reflown_viewpoints": s.reflown_viewpoints,
         "skipped_viewpoints": s.skipped_viewpoints,
-        "speedup": runner.clock.speedup,
+        "speedup": record.speedup,
         "occlusions": {
             "planned": len(locked),
             "by_decision": decisions,
@@ -105,7 +105,7 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
                 ],
                 "request": f.request_id,
             }
-            for f in runner.ledger.finds.values()
+            for f in record.knowledge.ledger.finds.values()
         ],
         "imprecise_sightings": [
             {
@@ -119,7 +119,7 @@ def summary_data(runner: MissionRunner, *, score: RunScore | None = None) -> dic
                 "label": o.decision.label,
                 "set": list(o.decision.prediction_set),
             }
-            for o in runner.ledger.imprecise
+            for o in record.knowledge.ledger.imprecise
         ],
         "requests": [
             {
@@ -172,7 +172,7 @@ def _in_world(find: dict[str, Any]) -> str:
 
 
 def write_map(
-    runner: MissionRunner,
+    record: RunRecord,
     path: Path,
     *,
     people: Sequence[TruthPerson] = (),
@@ -185,7 +185,7 @@ def write_map(
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    spec = runner.spec
+    spec = record.spec
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
     fence = spec.geofence
     for poly in fence.inclusion_polygons:
@@ -198,28 +198,28 @@ def write_map(
         ax.fill(*c.as_polygon().exterior.xy, color="#ff6b6b", alpha=0.25, hatch="//", ec="#c00")
     for o in spec.obstacles:
         ax.fill(*o.polygon.exterior.xy, color="#555555", alpha=0.35, lw=0)
-    for t in runner.occlusions.locked():
+    for t in record.knowledge.occlusions.locked():
         key = t.label.value if t.label is not None else "abstained"
         fp = t.footprint
         ax.fill(*fp.exterior.xy, color=LABEL_COLOURS[key], alpha=0.55, ec="black", lw=0.4)
         ax.annotate(t.occlusion_id, t.centroid_en, fontsize=5, ha="center", va="center")
-    tr = runner.summary.drone_track
+    tr = record.summary.drone_track
     if tr:
         ax.plot(
             [p[1] for p in tr], [p[2] for p in tr], color="#1f4fd8", lw=0.8, label="drone flown"
         )
-    gt = runner.summary.ground_track
+    gt = record.summary.ground_track
     if gt:
         ax.plot(
             [p[1] for p in gt], [p[2] for p in gt], color="#1b9e3e", lw=1.4, label="ground walked"
         )
-    for f in runner.ledger.finds.values():
+    for f in record.knowledge.ledger.finds.values():
         if f.standing:
             ax.plot(*f.point_en, marker="*", ms=14, color="red", mec="black", ls="none")
         else:  # contested or retracted: not reported as a person
             ax.plot(*f.point_en, marker="*", ms=14, mfc="none", mec="red", ls="none")
         ax.annotate(f.find_id, f.point_en, xytext=(4, 4), textcoords="offset points", fontsize=7)
-    for r in runner.ledger.requests.values():
+    for r in record.knowledge.ledger.requests.values():
         mk = {"found": "o", "clear": "s", "unresolved": "X", "open": "D"}[r.status.value]
         ax.plot(*r.point_en, marker=mk, ms=9, mfc="none", mec="#ff8c00", mew=2, ls="none")
         ax.annotate(
@@ -260,7 +260,7 @@ def write_map(
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.set_title(title or f"{spec.name}: {runner.summary.final_state.value}")
+    ax.set_title(title or f"{spec.name}: {record.summary.final_state.value}")
     ax.grid(alpha=0.2)
     fig.tight_layout()
     fig.savefig(path)
@@ -276,7 +276,7 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]
 
 
 def write_report(
-    runner: MissionRunner,
+    record: RunRecord,
     run_dir: Path,
     *,
     score: RunScore | None = None,
@@ -284,24 +284,24 @@ def write_report(
 ) -> dict[str, Any]:
     """Write every product of the run into ``run_dir``; return the summary data."""
     run_dir = Path(run_dir)
-    data = summary_data(runner, score=score)
+    data = summary_data(record, score=score)
     (run_dir / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
-    write_map(runner, run_dir / "map.png", people=people)
-    s = runner.summary
+    write_map(record, run_dir / "map.png", people=people)
+    s = record.summary
     if s.aerial_missions:
         save_mission_plan(
             run_dir / "mission.plan",
             s.aerial_missions[-1],
-            runner.spec.frame,
-            fence=runner.spec.geofence,
-            cruise_speed_m_s=runner.uav.cruise_speed_m_s,
+            record.spec.frame,
+            fence=record.spec.geofence,
+            cruise_speed_m_s=record.spec.aerial[0].cruise_speed_m_s,
         )
     if s.ground_routes:
         (run_dir / "ground_route.geojson").write_text(
             json.dumps(s.ground_routes[-1].to_geojson(), indent=2) + "\n"
         )
     lines = [
-        f"# Co-GLANCE run: {runner.spec.name}",
+        f"# Co-GLANCE run: {record.spec.name}",
         "",
         f"**Outcome:** {data['final_state']} — {data['reason']}. Mission time "
         f"{data['mission_time_s']:.0f} s (simulation speed-up ×{data['speedup']:g}).",
@@ -469,10 +469,10 @@ def write_report(
     for v in s.visits:
         by_task.setdefault(v.task_id, []).append(f"{v.robot_id} @ {v.time_s:.0f} s")
     rows = []
-    for t in runner.occlusions.locked():
+    for t in record.knowledge.occlusions.locked():
         d = t.decision
         label = d.label or f"abstained {list(d.prediction_set)}"
-        tasks = runner.task_of_occlusion.get(t.occlusion_id, [])
+        tasks = record.knowledge.task_of_occlusion.get(t.occlusion_id, [])
         rows.append(
             [
                 t.occlusion_id,

@@ -261,12 +261,12 @@ async def _run(
             occ, people, others = world_truth(sim.world)
             score = score_run(
                 occ,
-                planned_occlusions(runner),
+                planned_occlusions(runner.record()),
                 people,
-                [f.point_en for f in runner.ledger.people()],
+                [f.point_en for f in runner.know.ledger.people()],
                 others=others,
             )
-        data = write_report(runner, run_dir, score=score, people=people)
+        data = write_report(runner.record(), run_dir, score=score, people=people)
         return RunResult(run_dir=run_dir, summary=summary, data=data, score=score)
     finally:
         if sim is not None:

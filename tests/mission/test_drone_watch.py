@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from shapely.geometry import box
 
+from coglance.clock import MissionClock
 from coglance.fleet.drone_types import CameraPose, PositionSample
 from coglance.fleet.geo import Geofence
 from coglance.mission.controller import Abort, Trigger
@@ -50,7 +51,7 @@ def _watch_after(track: list[tuple[float, float]], tmp_path) -> DroneWatch:
             robot_id="uav",
             fence=FENCE,
             events=EventLog(tmp_path / "events.jsonl", clock=lambda: 0.0),
-            clock=lambda: 0.0,
+            clock=MissionClock(1.0),
             timeout_s=60.0,
             fence_margin_m=0.5,
         )

@@ -1,0 +1,70 @@
+"""Time: the one clock the controller, the links' callers and the fakes share.
+
+Mission time is wall time since the start times the speed-up (1 on real robots, the
+simulation's factor otherwise). *Wall* time is the running asyncio event loop's own
+``time()``: on a normal loop that is ``time.monotonic()``; on a loop with virtual time
+(``looptime``, as the in-memory tests use) it is virtual, so a whole mission runs as
+fast as the CPU allows and gives the same events on a loaded or an idle machine.
+Outside a running loop it is ``time.monotonic()``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
+__all__ = ["Clock", "MissionClock", "loop_time"]
+
+
+def loop_time() -> float:
+    """The running event loop's time (seconds), else ``time.monotonic()``."""
+    try:
+        return asyncio.get_running_loop().time()
+    except RuntimeError:
+        return time.monotonic()
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """What keeps time for a run."""
+
+    speedup: float
+
+    def __call__(self) -> float:
+        """Mission seconds since the start."""
+        ...
+
+    def wall(self) -> float:
+        """Wall seconds (a monotonic origin) for deadlines and silences."""
+        ...
+
+    def real_s(self, mission_s: float) -> float:
+        """Wall seconds that ``mission_s`` of mission time take."""
+        ...
+
+
+class MissionClock:
+    """Mission seconds: wall time since the start × the speed-up (see the module doc).
+
+    ``monotonic`` overrides the wall-time source (a fake for unit tests).
+    """
+
+    def __init__(
+        self, speedup: float = 1.0, *, monotonic: Callable[[], float] | None = None
+    ) -> None:
+        if not speedup > 0:
+            raise ValueError(f"speedup must be > 0, got {speedup}")
+        self.speedup = float(speedup)
+        self._monotonic = monotonic or loop_time
+        self._t0 = self._monotonic()
+
+    def wall(self) -> float:
+        return self._monotonic()
+
+    def __call__(self) -> float:
+        return (self._monotonic() - self._t0) * self.speedup
+
+    def real_s(self, mission_s: float) -> float:
+        return mission_s / self.speedup
