@@ -13,11 +13,12 @@ state only where ``vehicle.sim`` is set.
 
 from __future__ import annotations
 
+import asyncio
 import os
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import pytest
 
@@ -25,6 +26,8 @@ from coglance.fleet.drone import LinkOptions, MavsdkDroneLink
 from coglance.sim.px4 import SimulatedPX4
 from coglance.sim.px4_sitl import Px4Sitl, script_from_env
 from tests.fleet.sweep_routes import FRAME
+
+T = TypeVar("T")
 
 __all__ = ["PX4_MISSING", "PX4_SPEED", "VEHICLES", "Vehicle", "px4_script", "vehicle"]
 
@@ -64,6 +67,18 @@ class Vehicle:
         """Wall seconds for ``vehicle_s`` of the vehicle's time, with slack for a busy
         machine (bounds for waits, never assertions on time)."""
         return vehicle_s / self.speed * 3.0 + 10.0
+
+    async def within(self, aw: Awaitable[T], vehicle_s: float, what: str) -> T:
+        """``aw`` bounded by :meth:`wall_s` of ``vehicle_s``; on timeout an
+        AssertionError naming ``what`` and what the link last saw (a stuck step
+        says where it stuck)."""
+        try:
+            return await asyncio.wait_for(aw, self.wall_s(vehicle_s))
+        except TimeoutError:
+            raise AssertionError(
+                f"{self.kind}: timed out after {self.wall_s(vehicle_s):.0f} s waiting for "
+                f"{what}; items reached {self.link.reached_items()[-8:]}"
+            ) from None
 
 
 @asynccontextmanager

@@ -233,12 +233,16 @@ def test_a_two_occlusion_sweep_flies_to_completion_with_every_item_passed_in_ord
 async def fly_to(veh: Vehicle, m: AerialMission, index: int) -> int:
     """Upload ``m``, start it and wait until the vehicle flies to item ``index``; the
     mission's checksum."""
-    report = await veh.link.upload_mission(m)
-    await veh.link.start_mission()
-    async for p in veh.link.mission_progress():
-        if p.mission_id == report.mission_id and p.current_seq >= index:
-            return report.mission_id
-    raise AssertionError("progress ended")  # pragma: no cover
+    report = await veh.within(veh.link.upload_mission(m), 30.0, "the upload")
+    await veh.within(veh.link.start_mission(), 30.0, "the mission to start")
+
+    async def flying_to_index() -> int:
+        async for p in veh.link.mission_progress():
+            if p.mission_id == report.mission_id and p.current_seq >= index:
+                return report.mission_id
+        raise AssertionError("progress ended")  # pragma: no cover
+
+    return await veh.within(flying_to_index(), 240.0, f"the vehicle to fly to item {index}")
 
 
 @pytest.mark.parametrize("kind", VEHICLES)
@@ -256,16 +260,22 @@ def test_replacing_the_mission_mid_flight_continues_at_the_intended_item(kind: s
             )
             progress: list[Any] = []
             task = asyncio.create_task(_follow(link, progress))
-            report = await link.replace_in_flight(new, next_index=0)
+            report = await veh.within(
+                link.replace_in_flight(new, next_index=0), 60.0, "the replacement"
+            )
             # item 0 is occ-3's ROI: PX4 runs it at once and flies to occ-3's first viewpoint
             assert report.intended_index == 0
             assert report.continued_index == new.index_of("occ-3", 0) == new.first_flown(0)
             assert report.first_reported_index == report.continued_index
             assert not report.corrected
             goal = new.index_of("occ-3", 2)
-            while not any(p.mission_id == report.mission_id and p.current_seq > goal
-                          for p in progress):  # fmt: skip
-                await asyncio.sleep(0.05)
+
+            async def past_goal() -> None:
+                while not any(p.mission_id == report.mission_id and p.current_seq > goal
+                              for p in progress):  # fmt: skip
+                    await asyncio.sleep(0.05)
+
+            await veh.within(past_goal(), 240.0, f"the new mission to pass item {goal}")
             task.cancel()
             # in the new mission: occ-3's viewpoints from the first one, nothing else
             passed = _passed(progress, report.mission_id, new)
@@ -296,7 +306,9 @@ def test_a_replacement_skips_what_the_vehicle_flew_while_the_upload_ran(kind: st
             assert len(new) > 1000
             progress: list[Any] = []
             task = asyncio.create_task(_follow(link, progress))
-            report = await link.replace_in_flight(new, next_index=0)
+            report = await veh.within(
+                link.replace_in_flight(new, next_index=0), 60.0, "the replacement"
+            )
             # the old mission's viewpoints passed before the switch
             flown = {viewpoint_key(first[s]) for s in _passed(progress, old_id, first)}
             flown.discard(None)
@@ -307,9 +319,13 @@ def test_a_replacement_skips_what_the_vehicle_flew_while_the_upload_ran(kind: st
             assert viewpoint_key(new[report.continued_index]) == expected
             # and flies on from there: no viewpoint it flew is passed again
             nxt = new.first_flown(report.continued_index + 1)  # the next position item
-            while not any(p.mission_id == report.mission_id and p.current_seq > nxt
-                          for p in progress):  # fmt: skip
-                await asyncio.sleep(0.05)
+
+            async def past_next() -> None:
+                while not any(p.mission_id == report.mission_id and p.current_seq > nxt
+                              for p in progress):  # fmt: skip
+                    await asyncio.sleep(0.05)
+
+            await veh.within(past_next(), 240.0, f"the new mission to pass item {nxt}")
             task.cancel()
             passed = _passed(progress, report.mission_id, new, since=report.continued_index)
             again = {viewpoint_key(new[s]) for s in passed}
