@@ -1163,16 +1163,14 @@ class MavsdkDroneLink:
 
     async def clock_rate(self, *, sample_s: float = 2.0) -> float:
         """How many times faster than real time the vehicle's clock runs (1 on a real
-        vehicle; a SITL's speed factor): its ``ATTITUDE.time_boot_ms`` over ``sample_s``
-        of wall time."""
+        vehicle; a SITL's speed factor, or less when it cannot keep up): its boot time
+        (:meth:`vehicle_times`) over ``sample_s`` of wall time."""
         self._need()
         samples: list[tuple[float, float]] = []
 
         async def collect() -> None:
-            async for msg in self._direct.subscribe_message("ATTITUDE"):
-                with contextlib.suppress(ValueError, TypeError):
-                    boot = float(json.loads(msg.fields_json)["time_boot_ms"]) / 1000.0
-                    samples.append((time.monotonic(), boot))
+            async for sample in self.vehicle_times():
+                samples.append(sample)
 
         task = asyncio.create_task(collect())
         try:
@@ -1188,6 +1186,15 @@ class MavsdkDroneLink:
             )
         (w0, b0), (w1, b1) = samples[0], samples[-1]
         return (b1 - b0) / (w1 - w0)
+
+    async def vehicle_times(self) -> AsyncIterator[tuple[float, float]]:
+        """``(wall s, vehicle s)`` as each ``ATTITUDE`` arrives: this machine's
+        ``time.monotonic()`` and the vehicle's time since boot (``time_boot_ms``)."""
+        self._need()
+        async for msg in self._direct.subscribe_message("ATTITUDE"):
+            with contextlib.suppress(ValueError, TypeError, KeyError):
+                boot = float(json.loads(msg.fields_json)["time_boot_ms"]) / 1000.0
+                yield time.monotonic(), boot
 
     # ---------------------------------------------------------------------------------
     # telemetry streams

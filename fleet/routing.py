@@ -633,6 +633,38 @@ def _visit_notes(tid: str, robot: Robot, visit: Visit) -> list[PlanNote]:
 # -- re-planning -----------------------------------------------------------------------
 
 
+def _committed(
+    previous: Plan, prog: dict[str, RobotProgress], *, gone: set[str], remaining: set[str]
+) -> dict[str, str]:
+    """Which task each robot stays committed to as its first stop.
+
+    A robot heading to a task that is already done (another robot visited it while this
+    one was on its way) or removed is held to nothing. Two robots heading to one task
+    (a robot still flying its old route to a task a re-plan gave the other one) leave it
+    to the robot the previous plan routed it to.
+    """
+    owner = {tid: r.robot_id for r in previous.routes for tid in r.task_ids}
+    heading: dict[str, list[str]] = {}
+    for rid in sorted(prog):
+        cur = prog[rid].current_task_id
+        if cur is None or cur in gone:
+            continue
+        if cur not in remaining:
+            raise PlanningError(f"robot {rid!r} is heading to unknown task {cur!r}")
+        heading.setdefault(cur, []).append(rid)
+    committed: dict[str, str] = {}
+    for tid, rids in heading.items():
+        if len(rids) > 1:
+            if owner.get(tid) not in rids:
+                raise PlanningError(
+                    f"robots {rids} are all heading to {tid!r}, which the plan gave to "
+                    f"{owner.get(tid)!r}"
+                )
+            rids = [owner[tid]]
+        committed[rids[0]] = tid
+    return committed
+
+
 def replan(
     previous: Plan,
     progress: Mapping[str, RobotProgress] | Iterable[RobotProgress],
@@ -667,8 +699,10 @@ def replan(
     ------
     PlanningError
         For unknown robots or task ids, a new task whose id exists, a task two robots
-        are heading to, or a current task the robot may not serve. Nothing is changed
-        (plans are values).
+        are heading to that the plan gave to neither, or a current task the robot may
+        not serve. Nothing is changed (plans are values). A robot heading to a task
+        another robot has visited is held to nothing; two robots heading to one task
+        leave it to the one the plan routed it to.
     """
     prob = previous.problem
     prog = _progress_map(progress)
@@ -701,14 +735,7 @@ def replan(
             prob.travel.forget(t.task_id)
     tasks = tuple(t for t in prob.tasks if t.task_id not in gone) + added
     remaining = {t.task_id for t in tasks}
-    committed: dict[str, str] = {}
-    for rid, p in prog.items():
-        cur = p.current_task_id
-        if cur is None or cur in removed_set:
-            continue
-        if cur not in remaining:
-            raise PlanningError(f"robot {rid!r} is heading to unknown task {cur!r}")
-        committed[rid] = cur
+    committed = _committed(previous, prog, gone=gone, remaining=remaining)
     new_robots = tuple(
         replace(r, position_en=prog[r.robot_id].position_en) if r.robot_id in prog else r
         for r in prob.robots

@@ -27,8 +27,10 @@ from coglance.fleet.drone_types import (
 )
 from coglance.fleet.geo import Geofence
 from coglance.fleet.mavlink_mission import AerialMission, ItemRole
+from coglance.mission.clock import MissionClock
 from coglance.mission.controller import Abort, Trigger
 from coglance.mission.events import EventLog
+from coglance.mission.pacing import VehiclePacer
 
 __all__ = ["DroneWatch"]
 
@@ -131,6 +133,12 @@ class DroneWatch:
     def start(self) -> None:
         for coro in (self._poses, self._progress, self._modes, self._landed, self._texts):
             self._tasks.append(asyncio.ensure_future(coro()))
+
+    def pace(self, clock: MissionClock) -> VehiclePacer:
+        """Keep ``clock`` on the vehicle's own clock until :meth:`stop`."""
+        pacer = VehiclePacer(clock)
+        self._tasks.append(asyncio.create_task(pacer.follow(self.drone.vehicle_times())))
+        return pacer
 
     async def stop(self) -> None:
         for t in self._tasks:

@@ -463,16 +463,20 @@ class MissionRunner:
         except LinkError as exc:
             raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
         self.events.emit("vehicle_clock", robot=self.uav.robot_id, rate=round(rate, 3))
-        if not 0.8 <= rate / self.clock.speedup <= 1.25:
+        if not 0.5 <= rate / self.clock.speedup <= 1.25:
             # The mission clock, the timeouts and any simulated robot would run at
             # another pace than the vehicle: a SITL at a speed factor, a --speedup typo.
+            # A lockstep SITL may fall behind its factor on a busy machine (never run
+            # ahead of it): within the band the mission clock follows the vehicle.
             raise Abort(
                 Trigger.FATAL,
                 f"the vehicle's clock runs at {rate:.2f}x real time, the mission clock at "
                 f"{self.clock.speedup:g}x; run with --speedup {rate:.3g} (a PX4 SITL at "
                 "PX4_SIM_SPEED_FACTOR K needs --speedup K)",
             )
+        self.clock.pace(rate)
         self.watch.start()
+        self.watch.pace(self.clock)
         await self.watch.wait(
             lambda: self.watch.pose is not None,
             timeout_s=15,
@@ -1297,10 +1301,11 @@ class MissionRunner:
                 gs = self.ground_status
                 en = (gs.e_m, gs.n_m) if gs is not None and gs.e_m is not None else r.position_en
             cur = self._current_task(r.robot_id)
-            visited = frozenset(
-                self.visited.get(r.robot_id, set()) & {t.task_id for t in self.plan.problem.tasks}
-            )
-            if cur in visited:
+            known = {t.task_id for t in self.plan.problem.tasks}
+            visited = frozenset(self.visited.get(r.robot_id, set()) & known)
+            if cur in visited or cur not in known:
+                # done, or a task an earlier re-plan dropped that the robot's route
+                # (pushed before that re-plan reached it) still leads to
                 cur = None
             out.append(
                 RobotProgress(

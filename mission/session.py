@@ -195,12 +195,18 @@ async def _run(
     use_sim_ground = opts.ground_url is None and spec.ground and spec.ground[0].is_simulated
     sim_camera = not use_sim_drone and opts.camera == "sim"
     speedup = opts.speedup if opts.speedup is not None else (20.0 if use_sim_drone else 1.0)
+    mission_clock: list[MissionClock] = []  # the simulated quadruped walks on mission time
+
+    def clock_for_sim() -> float:  # mission time, from the moment the mission clock starts
+        return mission_clock[0]() if mission_clock else 0.0
+
     if use_sim_drone or use_sim_ground or sim_camera:
         from coglance.mission.sim_wiring import start_embedded
 
         sim = start_embedded(
-            spec, speedup=speedup, drone=bool(use_sim_drone), ground=bool(use_sim_ground)
-        )
+            spec, speedup=speedup, drone=bool(use_sim_drone), ground=bool(use_sim_ground),
+            clock=clock_for_sim,
+        )  # fmt: skip
     try:
         pipeline = build_pipeline(spec, opts.system, sim=sim, threads=opts.threads)
         drone_url = sim.drone_url if use_sim_drone else (opts.drone_url or spec.aerial[0].link)
@@ -218,6 +224,7 @@ async def _run(
                 intrinsics_json=opts.camera_intrinsics,
             )
         clock = MissionClock(speedup)
+        mission_clock.append(clock)
         events = EventLog(run_dir / "events.jsonl", clock=clock)
         uav = spec.aerial[0]
         drone = MavsdkDroneLink(uav.robot_id, frame=spec.frame)

@@ -16,6 +16,7 @@ import contextlib
 import itertools
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -243,8 +244,13 @@ def start_embedded(
     width_px: int = 320,
     height_px: int = 240,
     world: World | None = None,
+    clock: Callable[[], float] | None = None,
 ) -> EmbeddedSim:
-    """Generate the world and start the simulated robots the mission asks for."""
+    """Generate the world and start the simulated robots the mission asks for.
+
+    ``clock``: mission time, for the simulated quadruped to walk on (it then keeps pace
+    with a vehicle the mission clock follows); ``None``: wall time × ``speedup``.
+    """
     world = world or seeded_world(spec)
     cameras = SimCameras(world, width_px=width_px, height_px=height_px, seed=spec.world.seed)
     vehicle = url = aerial = None
@@ -269,7 +275,8 @@ def start_embedded(
             params=QuadrupedParams(
                 speed_m_s=ugv.cruise_speed_m_s, camera_height_m=ugv.camera_height_m
             ),
-            time_scale=speedup,
+            time_scale=speedup if clock is None else 1.0,
+            **({} if clock is None else {"clock": clock}),
             camera=cameras.ground_source(),
             intrinsics=cameras.ground_intrinsics(),
         ).start()

@@ -610,8 +610,11 @@ class _Session:
         t_first = time.monotonic()
         await replace("replace at item 4, none flagged", self.sweep_mission(1.0, hold_at=4),
                       flagged=False)  # fmt: skip
+        # PX4 repeats the last MISSION_ITEM_REACHED only 10 times at its slow rate, so
+        # whether a repeat comes after the replacement depends on when item 3 was reached
         obs.add("the last item reached (3) is still reported after that replacement",
-                last in [s for t, s in seen.reached if t >= t_first])  # fmt: skip
+                last in [s for t, s in seen.reached if t >= t_first], Kind.INFO,
+                "PX4 repeats the last reached item 10 times, then stops")  # fmt: skip
         await replace("replace, position item 8 flagged", self.sweep_mission(2.0, flag=8,
                       hold_at=8))  # fmt: skip
         await replace("the same items again, item 3 flagged",

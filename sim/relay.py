@@ -87,6 +87,8 @@ class LossyRelay:
         Seed of the per-direction random streams.
     host
         Loopback address to bind both sides on.
+    vehicle_port
+        The port the vehicle sends to; 0 (default) picks a free one.
     """
 
     def __init__(
@@ -96,6 +98,7 @@ class LossyRelay:
         impairment: LinkImpairment | None = None,
         seed: int = 0,
         host: str = "127.0.0.1",
+        vehicle_port: int = 0,
     ) -> None:
         self.client_addr = client_addr
         self.impairment = impairment or LinkImpairment()
@@ -104,7 +107,15 @@ class LossyRelay:
         self._rng = {True: random.Random(seed * 2 + 1), False: random.Random(seed * 2 + 2)}
         self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._vehicle_sock.bind((host, 0))
+        try:
+            self._vehicle_sock.bind((host, vehicle_port))
+        except OSError as exc:
+            self._vehicle_sock.close()
+            self._client_sock.close()
+            raise SimulationError(
+                f"relay cannot bind UDP {host}:{vehicle_port} for the vehicle side "
+                f"({exc.strerror}); is a client already listening there?"
+            ) from exc
         self._client_sock.bind((host, 0))
         self._vehicle_addr: tuple[str, int] | None = None
         self._queue: list[_Pending] = []
@@ -121,7 +132,9 @@ class LossyRelay:
 
     @property
     def vehicle_port(self) -> int:
-        """Where the vehicle should send (its ``udpout`` target)."""
+        """Where the vehicle should send (its ``udpout`` target): ``vehicle_port`` when
+        one was given (a vehicle with a fixed target, as PX4 SITL's 14540+N), else a free
+        port."""
         return int(self._vehicle_sock.getsockname()[1])
 
     def start(self) -> LossyRelay:

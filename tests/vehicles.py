@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import socket
 from collections.abc import AsyncIterator, Awaitable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
@@ -23,8 +24,9 @@ from typing import Any, TypeVar
 import pytest
 
 from coglance.fleet.drone import LinkOptions, MavsdkDroneLink
-from coglance.sim.px4 import SimulatedPX4
+from coglance.sim.px4 import SimulatedPX4, VehicleConfig
 from coglance.sim.px4_sitl import Px4Sitl, script_from_env
+from coglance.sim.relay import LinkImpairment, LossyRelay
 from tests.fleet.sweep_routes import FRAME
 
 T = TypeVar("T")
@@ -87,24 +89,32 @@ async def vehicle(
     *,
     speed: float | None = None,
     options: LinkOptions | None = None,
+    latency_s: float | None = None,
     **sim_config: Any,
 ) -> AsyncIterator[Vehicle]:
     """A fresh vehicle of ``kind`` ("sim" or "px4") at the site origin, and its link.
 
     ``speed``: the simulated vehicle's speed-up (default 25) or PX4's speed factor
-    (default :data:`PX4_SPEED`); ``sim_config``: :class:`sim.px4.VehicleConfig` fields
-    for the simulated one.
+    (default :data:`PX4_SPEED`); ``latency_s``: a relay between the two delays every
+    datagram by that much each way (a slow radio: a mission upload then takes at least
+    2 × latency per item, however fast the machine); ``sim_config``:
+    :class:`sim.px4.VehicleConfig` fields for the simulated one.
     """
     opts = options or LinkOptions(settle_s=0.3)
     home = (FRAME.origin_lat_deg, FRAME.origin_lon_deg, FRAME.origin_alt_m)
     px4: Px4Sitl | None = None
     sim: SimulatedPX4 | None = None
+    relay: LossyRelay | None = None
     if kind == "sim":
         rate = speed or 25.0
         cfg = {"speedup": rate, "rates_hz": {"MISSION_CURRENT": 4.0}, **sim_config}
-        sim, url = SimulatedPX4.on_loopback(
-            home_lat_deg=home[0], home_lon_deg=home[1], home_alt_amsl_m=home[2], **cfg
-        )
+        cfg.update(home_lat_deg=home[0], home_lon_deg=home[1], home_alt_amsl_m=home[2])
+        if latency_s is None:
+            sim, url = SimulatedPX4.on_loopback(**cfg)
+        else:
+            relay, url = _slow_radio(latency_s, vehicle_port=0)
+            target = f"udpout:127.0.0.1:{relay.vehicle_port}"
+            sim = SimulatedPX4(VehicleConfig(mavlink=target, **cfg)).start()
     elif kind == "px4":
         script = px4_script()
         if script is None:
@@ -112,6 +122,8 @@ async def vehicle(
         rate = speed or PX4_SPEED
         px4 = Px4Sitl(script, home=home, speed=rate)
         url = px4.start().url
+        if latency_s is not None:  # PX4 sends to 14540+N: the relay listens there
+            relay, url = _slow_radio(latency_s, vehicle_port=int(url.rsplit(":", 1)[1]))
     else:
         raise ValueError(f"vehicle kind must be 'sim' or 'px4', got {kind!r}")
     link = MavsdkDroneLink("uav", frame=FRAME, options=opts)
@@ -125,3 +137,16 @@ async def vehicle(
             sim.stop()
         if px4 is not None:
             px4.stop()
+        if relay is not None:
+            relay.stop()
+
+
+def _slow_radio(latency_s: float, *, vehicle_port: int) -> tuple[LossyRelay, str]:
+    """A relay that loses nothing and delays each datagram by ``latency_s``, and the URL
+    the link opens behind it."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = int(probe.getsockname()[1])
+    slow = LinkImpairment(drop=0.0, duplicate=0.0, reorder=0.0, delay_s=latency_s, jitter_s=0.0)
+    relay = LossyRelay(("127.0.0.1", port), impairment=slow, vehicle_port=vehicle_port)
+    return relay.start(), f"udpin://127.0.0.1:{port}"

@@ -289,21 +289,27 @@ def test_replacing_the_mission_mid_flight_continues_at_the_intended_item(kind: s
 
 @pytest.mark.parametrize("kind", VEHICLES)
 def test_a_replacement_skips_what_the_vehicle_flew_while_the_upload_ran(kind: str) -> None:
-    """The new mission starts with the viewpoint being flown to; a 1000-item upload takes
-    seconds of the vehicle's time, during which it flies on through the old mission;
-    the link moves it past the new mission's copies of what it flew, so nothing is
-    flown twice."""
+    """The new mission starts with the viewpoint being flown to; over a slow radio its
+    upload takes seconds of the vehicle's time, during which the vehicle flies on through
+    the old mission; the link moves it past the new mission's copies of what it flew, so
+    nothing is flown twice.
+
+    The radio delays each datagram by 25 ms and the link keeps at most 4 items in flight
+    per round trip, so the ~200-item upload lasts at least 2.5 s of wall time on any
+    machine: about 12 s of the vehicle's time at 5x (less when lockstep PX4 falls
+    behind) — a few viewpoints, not all 15 that are left."""
 
     async def body() -> None:
-        async with vehicle(kind, speed=10.0 if kind == "sim" else None) as veh:
+        speed = 5.0 if kind == "sim" else None
+        async with vehicle(kind, speed=speed, latency_s=0.025) as veh:
             link = veh.link
             first = sweep_mission()
             old_id = await fly_to(veh, first, first.index_of("occ-1", 1))
-            stop = sweep_route().stops[0]
-            rest = replace(stop, viewpoints=stop.viewpoints[1:])
-            filler = [sweep_stop(f"far-{i}", 20.0, 25.0 - 0.5 * i) for i in range(100)]
-            new = build_aerial_mission(sweep_route(rest, *filler, revision=2), FRAME)
-            assert len(new) > 1000
+            occ1, occ2 = sweep_route().stops
+            rest = replace(occ1, viewpoints=occ1.viewpoints[1:])
+            filler = [sweep_stop(f"far-{i}", 20.0, 25.0 - 0.5 * i) for i in range(10)]
+            new = build_aerial_mission(sweep_route(rest, occ2, *filler, revision=2), FRAME)
+            assert len(new) >= 200
             progress: list[Any] = []
             task = asyncio.create_task(_follow(link, progress))
             report = await veh.within(
@@ -312,10 +318,12 @@ def test_a_replacement_skips_what_the_vehicle_flew_while_the_upload_ran(kind: st
             # the old mission's viewpoints passed before the switch
             flown = {viewpoint_key(first[s]) for s in _passed(progress, old_id, first)}
             flown.discard(None)
-            assert report.corrected and flown, "the vehicle passed no viewpoint in the upload"
-            # it goes on at the first viewpoint of the sweep it had not flown
-            order = [viewpoint_key(first[first.index_of("occ-1", v)]) for v in range(8)]
-            expected = next(k for k in order if k not in flown)
+            assert report.corrected and flown, (
+                f"the vehicle passed no viewpoint in the {report.upload.upload_s:.1f} s upload"
+            )
+            # it goes on at the first viewpoint of the new mission it had not flown
+            order = [viewpoint_key(new[s]) for s in new.reported_indices]
+            expected = next(k for k in order if k is not None and k not in flown)
             assert viewpoint_key(new[report.continued_index]) == expected
             # and flies on from there: no viewpoint it flew is passed again
             nxt = new.first_flown(report.continued_index + 1)  # the next position item

@@ -380,6 +380,46 @@ def test_replan_rejects_inconsistent_progress() -> None:
     assert plan.revision == 0  # nothing changed
 
 
+def _either_task_and_its_robot(plan):
+    both = {RobotKind.AERIAL, RobotKind.GROUND}
+    for r in plan.routes:
+        for tid in r.task_ids:
+            if plan.problem.task(tid).allowed_kinds == both:
+                other = next(x.robot_id for x in plan.routes if x.robot_id != r.robot_id)
+                return tid, r.robot_id, other
+    raise AssertionError("the scenario has no `either` task in a route")
+
+
+def test_replan_survives_a_robot_racing_to_a_task_the_other_one_took() -> None:
+    """The drone flies on through its old mission while a new one uploads: it may visit,
+    or head to, a task the re-plan gave the quadruped at the same moment."""
+    plan = solve(random_problem(9, 12), FAST)
+    tid, owner, other = _either_task_and_its_robot(plan)
+    pos = {r.robot_id: r.position_en for r in plan.problem.robots}
+    # the other robot visited it while the owner was still on its way: done, nobody holds it
+    done = replan(
+        plan,
+        [
+            RobotProgress(robot_id=owner, position_en=pos[owner], current_task_id=tid),
+            RobotProgress(robot_id=other, position_en=pos[other], visited={tid}),
+        ],
+        params=FAST,
+    )
+    assert tid not in done.served and owner not in done.problem.committed
+    # both heading to it: the robot the plan gave it to keeps it as its first stop
+    both = replan(
+        plan,
+        [
+            RobotProgress(robot_id=owner, position_en=pos[owner], current_task_id=tid),
+            RobotProgress(robot_id=other, position_en=pos[other], current_task_id=tid),
+        ],
+        params=FAST,
+    )
+    assert both.route(owner).task_ids[0] == tid
+    assert tid not in both.route(other).task_ids
+    assert dict(both.problem.committed) == {owner: tid}
+
+
 # -- parameters ------------------------------------------------------------------------
 
 

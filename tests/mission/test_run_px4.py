@@ -1,10 +1,10 @@
 """Whole missions against real PX4 SITL: ``coglance run`` of each example mission.
 
 PX4 (SIH quadrotor) boots at the mission's drone start and runs at
-:data:`tests.vehicles.PX4_SPEED` times real time; the mission clock and the simulated
-quadruped run at the same speed (``--speedup``), and the drone's camera renders the
-mission's seeded world at the pose PX4's telemetry gives (``--camera sim``). Skipped
-with a one-line reason when ``$COGLANCE_PX4_SIH`` is unset.
+:data:`tests.vehicles.PX4_SPEED` times real time (or less, when the machine cannot keep
+up); the mission clock and the simulated quadruped follow the vehicle's clock, and the
+drone's camera renders the mission's seeded world at the pose PX4's telemetry gives
+(``--camera sim``). Skipped with a one-line reason when ``$COGLANCE_PX4_SIH`` is unset.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ def test_the_example_mission_flies_to_completion_on_px4_sitl(
     assert d["final_state"] == "complete", d["reason"]
     events = list(read_events(res.run_dir / "events.jsonl"))
     clock = [e for e in events if e["type"] == "vehicle_clock"]
-    assert clock and abs(clock[0]["rate"] / PX4_SPEED - 1) < 0.25
+    # lockstep PX4 runs at its factor or, on a busy machine, slower; never faster
+    assert clock and PX4_SPEED / 2 <= clock[0]["rate"] <= PX4_SPEED * 1.05
     assert [e for e in events if e["type"] == "landed"]
     # every in-flight replacement went on as intended: nothing flown twice or skipped
     repl = d["in_flight_replacements"]

@@ -70,4 +70,5 @@ def test_a_run_whose_speedup_is_not_the_vehicles_is_refused_in_preflight(tmp_pat
     reason = res.data["reason"]
     m = re.search(r"run with --speedup ([0-9.]+)", reason)
     assert "the vehicle's clock runs at" in reason and m, reason
-    assert abs(float(m.group(1)) / PX4_SPEED - 1) < 0.25  # what to give instead
+    # what to give instead: the vehicle's own pace (its factor, or less on a busy machine)
+    assert PX4_SPEED / 2 <= float(m.group(1)) <= PX4_SPEED * 1.05

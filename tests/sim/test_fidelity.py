@@ -1,9 +1,10 @@
 """The simulated PX4 against real PX4 SITL, on the one scripted session of sim.fidelity.
 
 With real PX4 available (``$COGLANCE_PX4_SIH``) the session runs against both and no
-observable may differ. Without it, the simulated vehicle is compared with the record
-of a real PX4 SITL session kept in ``px4_reference.json`` (written by
-``coglance sim fidelity --speed 5 --save``), on every exact observable.
+exact observable may differ (timings are printed, not asserted). Without it, the
+simulated vehicle is compared with the record of a real PX4 SITL session kept in
+``px4_reference.json`` (written by ``coglance sim fidelity --speed 5 --save``), on every
+exact observable.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def test_the_simulated_vehicle_matches_the_recorded_px4_session() -> None:
         vehicle.stop()
     rows = compare(px4, sim)
     exact = [r for r in rows if r.kind is Kind.EXACT]
-    assert len(exact) >= 33
+    assert len(exact) >= 32
     assert all(r.same for r in exact), render(rows, "PX4 SITL (recorded)", "simulated PX4")
 
 
@@ -68,4 +69,8 @@ def test_the_simulated_vehicle_matches_px4_sitl_side_by_side() -> None:
     with Px4Sitl(px4_script(), home=HOME, speed=PX4_SPEED) as px4:
         result = side_by_side(px4.url, speed=PX4_SPEED, home=HOME)
     table = render(result.rows, "PX4 SITL", "simulated PX4")
-    assert not result.differences, table
+    # behaviour must match; wall-clock rows depend on how busy the machine is and are
+    # printed here and measured by `coglance sim fidelity`, not asserted
+    exact = [r for r in result.differences if r.kind is Kind.EXACT]
+    assert len([r for r in result.rows if r.kind is Kind.EXACT]) >= 32
+    assert not exact, table
