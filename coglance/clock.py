@@ -30,7 +30,10 @@ def loop_time() -> float:
 class Clock(Protocol):
     """What keeps time for a run."""
 
-    speedup: float
+    @property
+    def speedup(self) -> float:
+        """Mission seconds per wall second now."""
+        ...
 
     def __call__(self) -> float:
         """Mission seconds since the start."""
@@ -44,10 +47,18 @@ class Clock(Protocol):
         """Wall seconds that ``mission_s`` of mission time take."""
         ...
 
+    def pace(self, speedup: float) -> None:
+        """Run at ``speedup`` mission seconds per wall second from now on."""
+        ...
+
 
 class MissionClock:
-    """Mission seconds: wall time since the start × the speed-up (see the module doc).
+    """Mission seconds: wall time since the start × the pace (see the module doc).
 
+    The pace can change while the clock runs (:meth:`pace`): mission time stays
+    continuous and only its rate changes, so the clock can follow a vehicle whose own
+    clock runs slower than asked (a lockstep PX4 SITL that cannot keep up with its
+    speed factor on a busy machine; :mod:`coglance.mission.pacing`).
     ``monotonic`` overrides the wall-time source (a fake for unit tests).
     """
 
@@ -56,15 +67,32 @@ class MissionClock:
     ) -> None:
         if not speedup > 0:
             raise ValueError(f"speedup must be > 0, got {speedup}")
-        self.speedup = float(speedup)
         self._monotonic = monotonic or loop_time
         self._t0 = self._monotonic()
+        #: (wall, mission time) where the current pace took over, and the pace; one
+        #: tuple, replaced whole, so another thread never reads a torn state
+        self._anchor = (self._t0, 0.0, float(speedup))
+
+    @property
+    def speedup(self) -> float:
+        """Mission seconds per wall second now."""
+        return self._anchor[2]
 
     def wall(self) -> float:
         return self._monotonic()
 
     def __call__(self) -> float:
-        return (self._monotonic() - self._t0) * self.speedup
+        wall, mission, rate = self._anchor
+        return mission + (self._monotonic() - wall) * rate
+
+    def pace(self, speedup: float) -> None:
+        """Run at ``speedup`` mission seconds per wall second from now on."""
+        if not speedup > 0:
+            raise ValueError(f"speedup must be > 0, got {speedup}")
+        now = self._monotonic()
+        wall, mission, rate = self._anchor
+        self._anchor = (now, mission + (now - wall) * rate, float(speedup))
 
     def real_s(self, mission_s: float) -> float:
+        """Wall seconds that ``mission_s`` of mission time take at the current pace."""
         return mission_s / self.speedup

@@ -145,16 +145,20 @@ class DroneRole:
         except LinkError as exc:
             raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
         self.events.emit("vehicle_clock", robot=self.robot_id, rate=round(rate, 3))
-        if not 0.8 <= rate / self.clock.speedup <= 1.25:
+        if not 0.5 <= rate / self.clock.speedup <= 1.25:
             # The mission clock, the timeouts and any simulated robot would run at
             # another pace than the vehicle: a SITL at a speed factor, a --speedup typo.
+            # A lockstep SITL may fall behind its factor on a busy machine (never run
+            # ahead of it): within the band the mission clock follows the vehicle.
             raise Abort(
                 Trigger.FATAL,
                 f"the vehicle's clock runs at {rate:.2f}x real time, the mission clock at "
                 f"{self.clock.speedup:g}x; run with --speedup {rate:.3g} (a PX4 SITL at "
                 "PX4_SIM_SPEED_FACTOR K needs --speedup K)",
             )
+        self.clock.pace(rate)
         self.watch.start()
+        self.watch.pace(self.clock)
         await self.watch.wait(
             lambda: self.watch.pose is not None,
             timeout_s=self.times.telemetry_s,

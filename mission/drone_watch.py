@@ -29,6 +29,7 @@ from coglance.fleet.geo import Geofence
 from coglance.fleet.mavlink_mission import AerialMission, ItemRole
 from coglance.mission.controller import Abort, Trigger
 from coglance.mission.events import EventLog
+from coglance.mission.pacing import VehiclePacer
 
 __all__ = ["DroneWatch"]
 
@@ -131,6 +132,12 @@ class DroneWatch:
     def start(self) -> None:
         for coro in (self._poses, self._progress, self._modes, self._landed, self._texts):
             self._tasks.append(asyncio.ensure_future(coro()))
+
+    def pace(self, clock: Clock) -> VehiclePacer:
+        """Keep ``clock`` on the vehicle's own clock until :meth:`stop`."""
+        pacer = VehiclePacer(clock)
+        self._tasks.append(asyncio.create_task(pacer.follow(self.drone.vehicle_times())))
+        return pacer
 
     async def stop(self) -> None:
         for t in self._tasks:

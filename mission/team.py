@@ -154,7 +154,9 @@ class Team:
                     robot_id=r.robot_id,
                     position_en=en,
                     visited=visited,
-                    current_task_id=None if cur in visited else cur,
+                    # done, or a task an earlier re-plan dropped that the robot's
+                    # route (pushed before that re-plan reached it) still leads to
+                    current_task_id=None if cur in visited or cur not in known else cur,
                 )
             )
         return out
