@@ -462,18 +462,19 @@ class MissionRunner:
             rate = await self.drone.clock_rate(sample_s=1.0)
         except LinkError as exc:
             raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
-        self.events.emit("vehicle_clock", robot=self.uav.robot_id, rate=round(rate, 3))
-        if not 0.5 <= rate / self.clock.speedup <= 1.25:
-            # The mission clock, the timeouts and any simulated robot would run at
-            # another pace than the vehicle: a SITL at a speed factor, a --speedup typo.
-            # A lockstep SITL may fall behind its factor on a busy machine (never run
-            # ahead of it): within the band the mission clock follows the vehicle.
-            raise Abort(
-                Trigger.FATAL,
-                f"the vehicle's clock runs at {rate:.2f}x real time, the mission clock at "
-                f"{self.clock.speedup:g}x; run with --speedup {rate:.3g} (a PX4 SITL at "
-                "PX4_SIM_SPEED_FACTOR K needs --speedup K)",
-            )
+        asked = self.clock.speedup
+        self.events.emit(
+            "vehicle_clock", robot=self.uav.robot_id, rate=round(rate, 3), asked=asked
+        )
+        if not 0.8 <= rate / asked <= 1.25:
+            # A SITL at another speed factor, one that cannot keep up (lockstep on a
+            # busy machine), or a --speedup meant for the simulation: the mission clock,
+            # its timeouts and any simulated robot follow the vehicle whatever was asked.
+            log.warning(
+                "the vehicle's clock runs at %.2fx real time, not the %gx asked for; the "
+                "mission clock follows the vehicle",
+                rate, asked,
+            )  # fmt: skip
         self.clock.pace(rate)
         self.watch.start()
         self.watch.pace(self.clock)

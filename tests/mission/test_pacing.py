@@ -8,6 +8,7 @@ import pytest
 
 from coglance.mission.clock import MissionClock
 from coglance.mission.pacing import VehiclePacer
+from tests.vehicles import VEHICLES, vehicle
 
 
 class Wall:
@@ -96,3 +97,32 @@ def test_follow_paces_from_a_stream_until_it_ends() -> None:
 
     asyncio.run(pacer.follow(times()))
     assert clock.speedup == pytest.approx(3.0, rel=0.02)
+
+
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_the_mission_clock_follows_a_vehicle_at_another_pace_than_asked(kind: str) -> None:
+    """Asked for 1x (no --speedup) against a vehicle at a speed factor: after a few
+    seconds mission time runs at the vehicle's pace and has counted the vehicle's time."""
+
+    async def latest(link) -> float:  # type: ignore[no-untyped-def]
+        async for _wall, vehicle_s in link.vehicle_times():
+            return vehicle_s
+        raise AssertionError("no vehicle time")  # pragma: no cover
+
+    async def body() -> None:
+        async with vehicle(kind, speed=4.0 if kind == "sim" else None) as veh:
+            clock = MissionClock(1.0)
+            pacer = VehiclePacer(clock)
+            task = asyncio.create_task(pacer.follow(veh.link.vehicle_times()))
+            try:
+                v0, m0 = await latest(veh.link), clock()
+                await asyncio.sleep(8.0)
+                v1, m1 = await latest(veh.link), clock()
+                rate = await veh.link.clock_rate(sample_s=1.0)
+            finally:
+                task.cancel()
+        assert rate > 1.5  # the vehicle is not at the 1x asked for
+        assert clock.speedup == pytest.approx(rate, rel=0.2)
+        assert m1 - m0 == pytest.approx(v1 - v0, rel=0.1)
+
+    asyncio.run(asyncio.wait_for(body(), 120.0))

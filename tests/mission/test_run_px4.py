@@ -43,8 +43,10 @@ def test_the_example_mission_flies_to_completion_on_px4_sitl(
     assert d["final_state"] == "complete", d["reason"]
     events = list(read_events(res.run_dir / "events.jsonl"))
     clock = [e for e in events if e["type"] == "vehicle_clock"]
-    # lockstep PX4 runs at its factor or, on a busy machine, slower; never faster
-    assert clock and PX4_SPEED / 2 <= clock[0]["rate"] <= PX4_SPEED * 1.05
+    # lockstep PX4 runs at its factor or, on a busy machine, slower (never faster); the
+    # mission clock follows it
+    assert clock and 0 < clock[0]["rate"] <= PX4_SPEED * 1.05
+    assert clock[0]["asked"] == PX4_SPEED
     assert [e for e in events if e["type"] == "landed"]
     # every in-flight replacement went on as intended: nothing flown twice or skipped
     repl = d["in_flight_replacements"]
