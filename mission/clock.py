@@ -34,6 +34,10 @@ class MissionClock:
         """Mission seconds per wall second now."""
         return self._anchor[2]
 
+    def wall(self) -> float:
+        """Wall seconds (the clock's monotonic source) for deadlines and silences."""
+        return self._monotonic()
+
     def __call__(self) -> float:
         wall, mission, rate = self._anchor
         return mission + (self._monotonic() - wall) * rate

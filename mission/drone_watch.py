@@ -134,9 +134,10 @@ class DroneWatch:
         for coro in (self._poses, self._progress, self._modes, self._landed, self._texts):
             self._tasks.append(asyncio.ensure_future(coro()))
 
-    def pace(self, clock: MissionClock) -> VehiclePacer:
-        """Keep ``clock`` on the vehicle's own clock until :meth:`stop`."""
-        pacer = VehiclePacer(clock)
+    def pace(self, clock: MissionClock, *, nominal: float | None = None) -> VehiclePacer:
+        """Keep ``clock`` on the vehicle's own clock until :meth:`stop` (``nominal``:
+        the pace asked for; see :class:`~coglance.mission.pacing.VehiclePacer`)."""
+        pacer = VehiclePacer(clock, nominal=nominal)
         self._tasks.append(asyncio.create_task(pacer.follow(self.drone.vehicle_times())))
         return pacer
 

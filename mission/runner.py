@@ -475,9 +475,11 @@ class MissionRunner:
                 "mission clock follows the vehicle",
                 rate, asked,
             )  # fmt: skip
-        self.clock.pace(rate)
+        nominal = self.clock.speedup
+        if not 0.9 <= rate / nominal <= 1.1:
+            self.clock.pace(rate)  # off pace: follow at once, the pacer refines it
         self.watch.start()
-        self.watch.pace(self.clock)
+        self.watch.pace(self.clock, nominal=nominal)
         await self.watch.wait(
             lambda: self.watch.pose is not None,
             timeout_s=15,

@@ -57,7 +57,8 @@ def test_mission_time_locks_onto_a_vehicle_slower_than_the_nominal_pace() -> Non
     # it speeds up again when the machine is free
     v2 = run_vehicle(pacer, wall, 5.0, 30.0, v)
     assert clock.speedup == pytest.approx(5.0, rel=0.02)
-    assert clock() - start_m == pytest.approx(v2 - v0, abs=1.0)
+    # back on the nominal pace a gap under half a wall second's worth is left alone
+    assert clock() - start_m == pytest.approx(v2 - v0, abs=2.5)
 
 
 def test_a_vehicle_at_the_nominal_pace_leaves_the_clock_alone() -> None:
@@ -71,6 +72,24 @@ def test_a_vehicle_at_the_nominal_pace_leaves_the_clock_alone() -> None:
         v += 0.05
         changes.append(pacer.sample(wall.t, v))
     assert all(c is None for c in changes) and clock.speedup == 1.0
+
+
+def test_late_samples_of_a_vehicle_on_pace_do_not_slow_the_clock() -> None:
+    """A loaded machine delivers telemetry late and in bursts: the simulated PX4, on
+    wall time x its speed-up, must keep an exactly paced mission clock."""
+    import random
+
+    rng = random.Random(3)
+    wall = Wall()
+    clock = MissionClock(20.0, monotonic=wall)
+    pacer = VehiclePacer(clock)
+    t0, v = wall.t, 0.0
+    for _ in range(1200):  # 60 s wall at 20 Hz, each sample 0-0.3 s late
+        wall.t += 0.05
+        delay = rng.uniform(0.0, 0.3)
+        pacer.sample(wall.t, (wall.t - t0 - delay) * 20.0)
+    assert clock.speedup == 20.0
+    assert clock() == pytest.approx((wall.t - t0) * 20.0)
 
 
 def test_a_vehicle_reboot_re_anchors_instead_of_running_the_clock_backwards() -> None:
@@ -90,7 +109,7 @@ def test_follow_paces_from_a_stream_until_it_ends() -> None:
 
     async def times():  # type: ignore[no-untyped-def]
         v = 0.0
-        for _ in range(200):
+        for _ in range(400):
             wall.t += 0.05
             v += 0.05 * 3.0
             yield wall.t, v
