@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import logging
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
@@ -39,6 +40,8 @@ from coglance.mission.events import EventLog
 from coglance.mission.spec import AerialRobotSpec, MissionSpec
 from coglance.mission.survey import SURVEY_TASK, SurveyParams, survey_mission
 from coglance.perception.types import CameraPose, Frame
+
+log = logging.getLogger(__name__)
 
 __all__ = ["AerialCamera", "DroneRole", "DroneTimes", "Passed"]
 
@@ -144,21 +147,20 @@ class DroneRole:
             rate = await self.drone.clock_rate(sample_s=1.0)
         except LinkError as exc:
             raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
-        self.events.emit("vehicle_clock", robot=self.robot_id, rate=round(rate, 3))
-        if not 0.5 <= rate / self.clock.speedup <= 1.25:
-            # The mission clock, the timeouts and any simulated robot would run at
-            # another pace than the vehicle: a SITL at a speed factor, a --speedup typo.
-            # A lockstep SITL may fall behind its factor on a busy machine (never run
-            # ahead of it): within the band the mission clock follows the vehicle.
-            raise Abort(
-                Trigger.FATAL,
-                f"the vehicle's clock runs at {rate:.2f}x real time, the mission clock at "
-                f"{self.clock.speedup:g}x; run with --speedup {rate:.3g} (a PX4 SITL at "
-                "PX4_SIM_SPEED_FACTOR K needs --speedup K)",
-            )
-        self.clock.pace(rate)
+        asked = self.clock.speedup
+        self.events.emit("vehicle_clock", robot=self.robot_id, rate=round(rate, 3), asked=asked)
+        if not 0.9 <= rate / asked <= 1.1:
+            # A SITL at another speed factor, one that cannot keep up (lockstep on a
+            # busy machine), or a --speedup meant for the simulation: the mission clock,
+            # its timeouts and any simulated robot follow the vehicle whatever was asked.
+            log.warning(
+                "the vehicle's clock runs at %.2fx real time, not the %gx asked for; the "
+                "mission clock follows the vehicle",
+                rate, asked,
+            )  # fmt: skip
+            self.clock.pace(rate)  # at once; the pacer refines it
         self.watch.start()
-        self.watch.pace(self.clock)
+        self.watch.pace(self.clock, nominal=asked)
         await self.watch.wait(
             lambda: self.watch.pose is not None,
             timeout_s=self.times.telemetry_s,

@@ -8,6 +8,7 @@ import pytest
 
 from coglance.mission.clock import MissionClock
 from coglance.mission.pacing import VehiclePacer
+from tests.vehicles import VEHICLES, vehicle
 
 
 class Wall:
@@ -56,7 +57,8 @@ def test_mission_time_locks_onto_a_vehicle_slower_than_the_nominal_pace() -> Non
     # it speeds up again when the machine is free
     v2 = run_vehicle(pacer, wall, 5.0, 30.0, v)
     assert clock.speedup == pytest.approx(5.0, rel=0.02)
-    assert clock() - start_m == pytest.approx(v2 - v0, abs=1.0)
+    # back on the nominal pace a gap under half a wall second's worth is left alone
+    assert clock() - start_m == pytest.approx(v2 - v0, abs=2.5)
 
 
 def test_a_vehicle_at_the_nominal_pace_leaves_the_clock_alone() -> None:
@@ -70,6 +72,24 @@ def test_a_vehicle_at_the_nominal_pace_leaves_the_clock_alone() -> None:
         v += 0.05
         changes.append(pacer.sample(wall.t, v))
     assert all(c is None for c in changes) and clock.speedup == 1.0
+
+
+def test_late_samples_of_a_vehicle_on_pace_do_not_slow_the_clock() -> None:
+    """A loaded machine delivers telemetry late and in bursts: the simulated PX4, on
+    wall time x its speed-up, must keep an exactly paced mission clock."""
+    import random
+
+    rng = random.Random(3)
+    wall = Wall()
+    clock = MissionClock(20.0, monotonic=wall)
+    pacer = VehiclePacer(clock)
+    t0 = wall.t
+    for _ in range(1200):  # 60 s wall at 20 Hz, each sample 0-0.3 s late
+        wall.t += 0.05
+        delay = rng.uniform(0.0, 0.3)
+        pacer.sample(wall.t, (wall.t - t0 - delay) * 20.0)
+    assert clock.speedup == 20.0
+    assert clock() == pytest.approx((wall.t - t0) * 20.0)
 
 
 def test_a_vehicle_reboot_re_anchors_instead_of_running_the_clock_backwards() -> None:
@@ -89,10 +109,39 @@ def test_follow_paces_from_a_stream_until_it_ends() -> None:
 
     async def times():  # type: ignore[no-untyped-def]
         v = 0.0
-        for _ in range(200):
+        for _ in range(400):
             wall.t += 0.05
             v += 0.05 * 3.0
             yield wall.t, v
 
     asyncio.run(pacer.follow(times()))
     assert clock.speedup == pytest.approx(3.0, rel=0.02)
+
+
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_the_mission_clock_follows_a_vehicle_at_another_pace_than_asked(kind: str) -> None:
+    """Asked for 1x (no --speedup) against a vehicle at a speed factor: after a few
+    seconds mission time runs at the vehicle's pace and has counted the vehicle's time."""
+
+    async def latest(link) -> float:  # type: ignore[no-untyped-def]
+        async for _wall, vehicle_s in link.vehicle_times():
+            return vehicle_s
+        raise AssertionError("no vehicle time")  # pragma: no cover
+
+    async def body() -> None:
+        async with vehicle(kind, speed=4.0 if kind == "sim" else None) as veh:
+            clock = MissionClock(1.0)
+            pacer = VehiclePacer(clock)
+            task = asyncio.create_task(pacer.follow(veh.link.vehicle_times()))
+            try:
+                v0, m0 = await latest(veh.link), clock()
+                await asyncio.sleep(8.0)
+                v1, m1 = await latest(veh.link), clock()
+                rate = await veh.link.clock_rate(sample_s=1.0)
+            finally:
+                task.cancel()
+        assert rate > 1.5  # the vehicle is not at the 1x asked for
+        assert clock.speedup == pytest.approx(rate, rel=0.2)
+        assert m1 - m0 == pytest.approx(v1 - v0, rel=0.1)
+
+    asyncio.run(asyncio.wait_for(body(), 120.0))
