@@ -463,9 +463,7 @@ class MissionRunner:
         except LinkError as exc:
             raise Abort(Trigger.FATAL, f"drone link: {exc}") from exc
         asked = self.clock.speedup
-        self.events.emit(
-            "vehicle_clock", robot=self.uav.robot_id, rate=round(rate, 3), asked=asked
-        )
+        self.events.emit("vehicle_clock", robot=self.uav.robot_id, rate=round(rate, 3), asked=asked)
         if not 0.8 <= rate / asked <= 1.25:
             # A SITL at another speed factor, one that cannot keep up (lockstep on a
             # busy machine), or a --speedup meant for the simulation: the mission clock,

@@ -83,7 +83,7 @@ def test_late_samples_of_a_vehicle_on_pace_do_not_slow_the_clock() -> None:
     wall = Wall()
     clock = MissionClock(20.0, monotonic=wall)
     pacer = VehiclePacer(clock)
-    t0, v = wall.t, 0.0
+    t0 = wall.t
     for _ in range(1200):  # 60 s wall at 20 Hz, each sample 0-0.3 s late
         wall.t += 0.05
         delay = rng.uniform(0.0, 0.3)
