@@ -166,17 +166,17 @@ class DroneWatch:
                 f"no telemetry from {self.robot_id} for "
                 f"{time.monotonic() - self.pose_wall:.1f} s (limit {self.timeout_s} s)",
             )
+        if self._breach is not None:  # first: a breach is why PX4 left the mission
+            (e, n), out_m = self._breach
+            raise Abort(
+                Trigger.FENCE_BREACH,
+                f"{self.robot_id} at ({e:.1f} E, {n:.1f} N) was {out_m:.1f} m outside the geofence",
+            )
         if self.flying_mission and self.mode in (FlightMode.RETURN_TO_LAUNCH, FlightMode.LAND):
             raise Abort(
                 Trigger.FATAL,
                 f"{self.robot_id} left the mission by itself ({self.mode.value}; see the "
                 "vehicle's messages, e.g. a battery failsafe)",
-            )
-        if self._breach is not None:
-            (e, n), out_m = self._breach
-            raise Abort(
-                Trigger.FENCE_BREACH,
-                f"{self.robot_id} at ({e:.1f} E, {n:.1f} N) was {out_m:.1f} m outside the geofence",
             )
 
     def flying(

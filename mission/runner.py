@@ -565,7 +565,13 @@ class MissionRunner:
         self._fire(Trigger.SURVEY_DONE, self._situation(frames_taken=len(self._survey_frames)))
 
     def _link_failure(self, what: str, exc: Exception) -> Abort:
-        """A drone command failed: a lost link if telemetry has gone quiet too, else fatal."""
+        """A drone command failed: the fault the telemetry shows if there is one (a
+        fence breach makes PX4 refuse the upload or leave the mission), a lost link if
+        telemetry has gone quiet too, else fatal."""
+        try:
+            self.watch.check()
+        except Abort as fault:
+            return fault
         wall = self.watch.pose_wall
         silent = None if wall is None else time.monotonic() - wall
         if silent is not None and silent > 1.0:

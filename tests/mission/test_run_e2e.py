@@ -200,14 +200,27 @@ def test_a_spent_drone_goes_home_and_the_ground_robot_carries_on(tmp_path) -> No
     assert "time limit" not in res.data["reason"]
 
 
-def test_every_in_flight_replacement_continued_with_nothing_flown_twice_or_skipped(demo) -> None:
+def test_every_in_flight_replacement_continued_with_nothing_skipped(demo) -> None:
+    """Nothing is ever skipped. A viewpoint is flown twice only in the one race the
+    runner corrects: the drone entered a stop during an upload that the new mission
+    flies in another order, and reached one of its flown viewpoints again before the
+    correcting replacement (the same revision, sent at once) landed; it is
+    photographed once."""
     res, events = demo
     repl = [e for e in events if e["type"] == "upload" and e.get("kind") == "replace_in_flight"]
     assert repl and all(e["ok"] for e in repl)
     outcomes = res.data["in_flight_replacements"]
     assert len(outcomes) == len(repl)
-    assert all(p["continued"] for p in outcomes), outcomes
-    assert res.data["reflown_viewpoints"] == 0 and res.data["skipped_viewpoints"] == 0
+    assert res.data["skipped_viewpoints"] == 0
+    assert all(p["skipped"] == 0 for p in outcomes), outcomes
+    for i, p in enumerate(outcomes):
+        if p["reflown"]:
+            nxt = outcomes[i + 1] if i + 1 < len(outcomes) else None
+            assert nxt is not None and nxt["revision"] == p["revision"], (p, nxt)
+    assert res.data["reflown_viewpoints"] == sum(p["reflown"] for p in outcomes)
+    # each one reached again is logged as such, and no second frame is taken there
+    again = [e for e in events if e["type"] == "viewpoint_again"]
+    assert len(again) == res.data["reflown_viewpoints"]
     # each went on where it was sent: the flagged item's first position item, or past
     # what the vehicle flew during the upload
     for p in outcomes:
