@@ -171,12 +171,6 @@ class DroneWatch:
                 Trigger.FENCE_BREACH,
                 f"{self.robot_id} at ({e:.1f} E, {n:.1f} N) was {out_m:.1f} m outside the geofence",
             )
-        if self._breach is not None:  # first: a breach is why PX4 left the mission
-            (e, n), out_m = self._breach
-            raise Abort(
-                Trigger.FENCE_BREACH,
-                f"{self.robot_id} at ({e:.1f} E, {n:.1f} N) was {out_m:.1f} m outside the geofence",
-            )
         if self.flying_mission and self.mode in (FlightMode.RETURN_TO_LAUNCH, FlightMode.LAND):
             raise Abort(
                 Trigger.FATAL,
