@@ -212,10 +212,13 @@ class _Seen:
     def current(self) -> tuple[float, int, int, int, int] | None:
         return self.currents[-1] if self.currents else None
 
-    def currents_since(self, t: float) -> list[int]:
-        """Reported current indices since ``t``, repeats folded."""
+    def currents_since(self, t: float, *, mission_id: int | None = None) -> list[int]:
+        """Reported current indices since ``t`` (of mission ``mission_id`` only, when
+        given), repeats folded."""
         out: list[int] = []
-        for when, seq, *_ in self.currents:
+        for when, seq, _total, _state, mid in self.currents:
+            if mission_id is not None and mid != mission_id:
+                continue
             if when >= t and (not out or out[-1] != seq):
                 out.append(seq)
         return out
@@ -592,16 +595,18 @@ class _Session:
         ``MISSION_SET_CURRENT``. Returns when the last one was sent."""
         obs, seen = self.obs, self.seen
 
-        async def first_after(t0: float) -> int | None:
+        async def first_after(t0: float, crc: int = 0) -> int | None:
+            # the new mission's first report: PX4 may still report the old one's
+            # index once between its ack and the switch
             await self.settle()
-            after = seen.currents_since(t0)
+            after = seen.currents_since(t0, mission_id=crc or None)
             return after[0] if after else None
 
         async def replace(label: str, items: list[Any], *, flagged: bool = True) -> None:
             t0 = time.monotonic()
             upload = self.upload if flagged else self.upload_unflagged
-            result, _dt, _crc = await upload(items)
-            first = await first_after(t0)
+            result, _dt, crc = await upload(items)
+            first = await first_after(t0, crc)
             c = seen.current()
             obs.add(f"{label}: result, first index reported, mission state",
                     [result, first, None if c is None else c[3]])  # fmt: skip
