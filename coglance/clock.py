@@ -3,9 +3,9 @@
 Mission time is wall time since the start times the speed-up (1 on real robots, the
 simulation's factor otherwise). *Wall* time is the running asyncio event loop's own
 ``time()``: on a normal loop that is ``time.monotonic()``; on a loop with virtual time
-(``looptime``, as the in-memory tests use) it is virtual, so a whole mission runs as
-fast as the CPU allows and gives the same events on a loaded or an idle machine.
-Outside a running loop it is ``time.monotonic()``.
+it is virtual (no such loop is used yet). Outside a running loop it is
+``time.monotonic()``. Against a vehicle the pace follows the vehicle's own clock
+(:mod:`coglance.mission.pacing`).
 """
 
 from __future__ import annotations
