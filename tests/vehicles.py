@@ -97,7 +97,8 @@ async def vehicle(
     ``speed``: the simulated vehicle's speed-up (default 25) or PX4's speed factor
     (default :data:`PX4_SPEED`); ``latency_s``: a relay between the two delays every
     datagram by that much each way (a slow radio: a mission upload then takes at least
-    2 × latency per item, however fast the machine); ``sim_config``:
+    2 × latency per round trip, which carries at most 4 items, however fast the
+    machine); ``sim_config``:
     :class:`sim.px4.VehicleConfig` fields for the simulated one.
     """
     opts = options or LinkOptions(settle_s=0.3)
